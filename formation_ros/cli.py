@@ -1,0 +1,106 @@
+"""The ``formation-ros`` command line: ``formation-ros SUBCOMMAND ...``.
+
+A user mistake (bad scenario, bad option) prints one line ``formation-ros: error: ...``
+and exits with code 2; never a traceback.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from . import __version__
+from .scenario import ScenarioError, load_scenario
+
+__all__ = ["main", "Progress", "print_report"]
+
+
+class Progress:
+    """Progress on stderr: a live bar on a terminal, a line every 25 % otherwise."""
+
+    def __init__(self, label: str, enabled: bool = True, stream=None):
+        self.label = label
+        self.stream = stream or sys.stderr
+        self.enabled = enabled
+        self.tty = self.enabled and self.stream.isatty()
+        self._next = 0.25
+
+    def __call__(self, done: float, total: float, extra: str = "") -> None:
+        if not self.enabled or total <= 0:
+            return
+        frac = min(1.0, done / total)
+        if self.tty:
+            bar = "#" * int(30 * frac)
+            self.stream.write(f"\r{self.label} [{bar:<30}] {100 * frac:5.1f}% {extra}")
+            if frac >= 1.0:
+                self.stream.write("\n")
+            self.stream.flush()
+        elif frac >= self._next or frac >= 1.0:
+            while self._next <= frac:
+                self._next += 0.25
+            self.stream.write(f"{self.label}: {100 * frac:.0f}% {extra}\n")
+            self.stream.flush()
+
+
+def print_report(report, as_json: bool, header: str = "") -> None:
+    """Print a :class:`formation_ros.metrics.Report` as the table or as one JSON object."""
+    if as_json:
+        print(json.dumps(report.to_dict(), indent=2))
+    else:
+        if header:
+            print(header)
+        print(report.format_table())
+
+
+def _cmd_simulate(args) -> int:
+    from .metrics import score
+    from .simulation import simulate
+
+    sc = load_scenario(args.scenario)
+    prog = Progress("simulate", enabled=not args.quiet)
+    traj = simulate(sc, progress=prog)
+    report = score(traj.times, traj.control_points, traj.names, sc.law,
+                   sc.min_clearance, sc.radius_tolerance)
+    print_report(report, args.json,
+                 f"{sc.path}: {len(sc.robots)} robots, {sc.duration:g} s, headless simulation")
+    return 1 if args.strict and not report.passed else 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="formation-ros",
+        description="Decentralised formation control around a target (El Kamel, Beji, Abichou 2009).")
+    p.add_argument("--version", action="version", version=f"formation-ros {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+
+    s = sub.add_parser("simulate", help="run a scenario in the headless simulator (no DDS) and score it")
+    s.add_argument("scenario", help="scenario file (ROS 2 parameters YAML)")
+    _common_report_options(s)
+    s.set_defaults(func=_cmd_simulate)
+    return p
+
+
+def _common_report_options(s: argparse.ArgumentParser) -> None:
+    s.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    s.add_argument("--strict", action="store_true", help="exit with code 1 when a claim fails")
+    s.add_argument("-q", "--quiet", action="store_true", help="no progress display")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except ScenarioError as err:
+        where = getattr(args, "scenario", None)
+        prefix = f"{where}: " if where and not str(err).startswith(str(where)) else ""
+        print(f"formation-ros: error: {prefix}{err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("formation-ros: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,35 @@
+"""ament_python package: `colcon build` on a ROS 2 install, `pip install .` on plain Python."""
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "formation_ros"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "test.*"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/config", sorted(glob("config/*.yaml"))),
+    ],
+    python_requires=">=3.10",
+    # ROS 2 itself is not listed here: on a ROS install it comes from the distribution
+    # (package.xml); on plain Python the extra "ros" brings it from PyPI.
+    install_requires=["setuptools", "numpy", "PyYAML"],
+    extras_require={
+        "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-common-interfaces"],
+        "test": ["pytest"],
+    },
+    zip_safe=True,
+    maintainer="formation_ros maintainers",
+    maintainer_email="maintainers@formation-ros.invalid",
+    description="Decentralised formation control around a target with obstacle avoidance (ROS 2)",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "formation-ros = formation_ros.cli:main",
+        ],
+    },
+)

@@ -1,0 +1,148 @@
+"""The law against the paper and the theory (DESIGN.md section 1)."""
+import numpy as np
+import pytest
+
+from formation_ros import law
+from formation_ros.law import LawParams
+from formation_ros.unicycle import integrate_arc
+
+RNG = np.random.default_rng(20091)
+
+
+def random_params(saturate: bool, m: int = 1) -> LawParams:
+    return LawParams(
+        target=RNG.uniform(-1, 1, 2), circle_radius=RNG.uniform(0.05, 1.0),
+        obstacle_centers=RNG.uniform(-3, 3, (m, 2)), obstacle_radii=RNG.uniform(0, 0.5, m),
+        k_a=RNG.uniform(0.1, 10), k_nu=RNG.uniform(0.1, 10),
+        control_point_offset=RNG.choice([-1, 1]) * RNG.uniform(0.01, 0.3),
+        u_max=RNG.uniform(0.05, 1.0) if saturate else np.inf,
+        v_max=RNG.uniform(0.05, 1.0) if saturate else np.inf,
+        w_max=RNG.uniform(0.2, 5.0) if saturate else np.inf,
+    )
+
+
+def random_poses(n: int) -> np.ndarray:
+    return np.column_stack((RNG.uniform(-5, 5, (n, 2)), RNG.uniform(-np.pi, np.pi, n)))
+
+
+def control_point_velocity(poses, v, w, d):
+    """q_dot of eq. 3 under (v, w): v (cos, sin) + d w (-sin, cos)."""
+    c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+    return np.column_stack((v * c - d * w * s, v * s + d * w * c))
+
+
+def test_tangential_term_is_orthogonal_to_q_minus_c():
+    for _ in range(50):
+        p = random_params(False, m=3)
+        q = RNG.uniform(-5, 5, (200, 2))
+        sign = law.side_sign(q, p.target, p.obstacle_centers)
+        dq = q - p.target
+        e = law.radius_error(q, p.target, p.circle_radius)
+        tangential = law.command(q, sign, p) - law.attractive_term(dq, e, p.k_a)
+        dot = np.einsum("ij,ij->i", tangential, dq)
+        scale = np.linalg.norm(tangential, axis=1) * np.linalg.norm(dq, axis=1)
+        assert np.all(np.abs(dot) <= 1e-12 * np.maximum(scale, 1.0))
+        assert np.any(scale > 1e-3)  # the regulator really acted
+
+
+def test_radial_rate_is_minus_ka_e_rho():
+    """Polar form (DESIGN.md): rho_dot = -k_a e rho for the unsaturated command."""
+    p = random_params(False)
+    q = RNG.uniform(-5, 5, (500, 2))
+    sign = law.side_sign(q, p.target, p.obstacle_centers)
+    u = law.command(q, sign, p)
+    dq = q - p.target
+    rho = np.linalg.norm(dq, axis=1)
+    rho_dot = np.einsum("ij,ij->i", u, dq) / rho
+    e = rho**2 - p.circle_radius**2
+    np.testing.assert_allclose(rho_dot, -p.k_a * e * rho, rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("saturate", [False, True])
+def test_abs_e_never_increases_over_random_states(saturate):
+    """d|e_i|/dt = sign(e) 2 (q - C) . q_dot <= 0 through the whole chain law -> (v, w)."""
+    worst = -np.inf
+    for _ in range(200):
+        p = random_params(saturate, m=RNG.integers(1, 4))
+        poses = random_poses(100)
+        d = p.control_point_offset
+        q = law.control_point(poses, d)
+        sign = law.side_sign(q + RNG.normal(0, 0.1, q.shape), p.target, p.obstacle_centers)
+        v, w = law.control(poses, sign, p)
+        qdot = control_point_velocity(poses, v, w, d)
+        e = law.radius_error(q, p.target, p.circle_radius)
+        rate = np.sign(e) * 2 * np.einsum("ij,ij->i", q - p.target, qdot)
+        scale = np.abs(e) * np.linalg.norm(q - p.target, axis=1) * np.linalg.norm(qdot, axis=1)
+        worst = max(worst, float(np.max(rate - 1e-12 * (1 + scale))))
+        if saturate:
+            assert np.all(np.abs(v) <= p.v_max * (1 + 1e-12))
+            assert np.all(np.abs(w) <= p.w_max * (1 + 1e-12))
+            assert np.all(np.linalg.norm(qdot, axis=1) <= p.u_max * (1 + 1e-9))
+    assert worst <= 0.0
+
+
+def test_saturation_keeps_direction():
+    p = random_params(True)
+    poses = random_poses(300)
+    q = law.control_point(poses, p.control_point_offset)
+    sign = law.side_sign(q, p.target, p.obstacle_centers)
+    u_raw = law.command(q, sign, p)
+    v, w = law.control(poses, sign, p)
+    qdot = control_point_velocity(poses, v, w, p.control_point_offset)
+    cross = u_raw[:, 0] * qdot[:, 1] - u_raw[:, 1] * qdot[:, 0]
+    dot = np.einsum("ij,ij->i", u_raw, qdot)
+    assert np.all(np.abs(cross) <= 1e-9 * np.linalg.norm(u_raw, axis=1) * np.linalg.norm(qdot, axis=1) + 1e-15)
+    assert np.all(dot >= 0)
+    assert np.any(np.linalg.norm(qdot, axis=1) < 0.99 * np.linalg.norm(u_raw, axis=1))  # it did saturate
+
+
+def test_mapping_moves_the_control_point_with_u():
+    """Eq. 4: through the exact arc, (q(t + h) - q(t)) / h -> u as h -> 0 (first order)."""
+    d = 0.07
+    poses = random_poses(100)
+    u = RNG.uniform(-1, 1, (100, 2))
+    v, w = law.unicycle_mapping(poses[:, 2], u, d)
+    q0 = law.control_point(poses, d)
+    errs = []
+    for h in (1e-3, 1e-4, 1e-5):
+        q1 = law.control_point(integrate_arc(poses, v, w, h), d)
+        errs.append(np.max(np.abs((q1 - q0) / h - u)))
+    assert errs[2] < 1e-3
+    assert errs[0] / errs[1] > 8 and errs[1] / errs[2] > 8  # error shrinks with h: O(h)
+    # and at the instant, q_dot equals u exactly
+    np.testing.assert_allclose(control_point_velocity(poses, v, w, d), u, atol=1e-12)
+
+
+def test_distance_to_obstacle_circle_eq26():
+    q = np.array([[3.0, 0.0], [1.5, 0.0], [1.0, 1.0]])
+    centers = np.array([[1.0, 0.0], [0.0, 5.0]])
+    radii = np.array([1.0, 2.0])
+    delta = law.obstacle_distance(q, centers, radii, 1e-6)
+    np.testing.assert_allclose(delta[:, 0], [1.0, 0.5, 1e-6])  # outside, inside, on the circle
+    np.testing.assert_allclose(delta[:, 1], [abs(np.hypot(3, 5) - 2), abs(np.hypot(1.5, 5) - 2), abs(np.hypot(1, 4) - 2)])
+
+
+def test_side_sign_equals_paper_formula_when_line_not_vertical():
+    for _ in range(100):
+        target = RNG.uniform(-2, 2, 2)
+        centers = RNG.uniform(-4, 4, (3, 2))
+        centers[:, 0] += np.where(np.abs(centers[:, 0] - target[0]) < 1e-3, 0.1, 0.0)
+        q0 = RNG.uniform(-5, 5, (200, 2))
+        np.testing.assert_array_equal(law.side_sign(q0, target, centers),
+                                      law.paper_side_sign(q0, target, centers))
+
+
+def test_side_sign_on_a_vertical_line_separates_the_sides():
+    target = np.array([0.0, 0.0])
+    centers = np.array([[0.0, 2.0]])
+    q0 = np.array([[-0.5, 4.0], [0.5, 4.0]])
+    assert law.paper_side_sign(q0, target, centers).ravel().tolist() == [-1.0, -1.0]  # the paper's flaw
+    assert law.side_sign(q0, target, centers).ravel().tolist() == [1.0, -1.0]
+
+
+def test_regulator_eq29_value():
+    e = np.array([2.0, -1.0])
+    delta = np.array([[0.5, 1.0], [0.25, 2.0]])
+    sign = np.array([[1.0, -1.0], [-1.0, -1.0]])
+    np.testing.assert_allclose(law.regulator(e, delta, sign, 3.0),
+                               [3 * 2 * (2 - 1), 3 * -1 * (-4 - 0.5)])

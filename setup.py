@@ -30,6 +30,9 @@ setup(
     entry_points={
         "console_scripts": [
             "formation-ros = formation_ros.cli:main",
+            # the node executables of `ros2 run formation_ros <exe>`
+            "agent = formation_ros.agent_node:main",
+            "simulator = formation_ros.simulator_node:main",
         ],
     },
 )

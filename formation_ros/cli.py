@@ -26,7 +26,7 @@ class Progress:
         self._next = 0.25
 
     def __call__(self, done: float, total: float, extra: str = "") -> None:
-        if not self.enabled or total <= 0:
+        if not self.enabled or total <= 0 or self._next > 1.0:
             return
         frac = min(1.0, done / total)
         if self.tty:
@@ -34,8 +34,9 @@ class Progress:
             self.stream.write(f"\r{self.label} [{bar:<30}] {100 * frac:5.1f}% {extra}")
             if frac >= 1.0:
                 self.stream.write("\n")
+                self._next = 2.0
             self.stream.flush()
-        elif frac >= self._next or frac >= 1.0:
+        elif frac >= self._next:
             while self._next <= frac:
                 self._next += 0.25
             self.stream.write(f"{self.label}: {100 * frac:.0f}% {extra}\n")
@@ -66,6 +67,42 @@ def _cmd_simulate(args) -> int:
     return 1 if args.strict and not report.passed else 0
 
 
+def _cmd_run(args) -> int:
+    import os
+
+    from .metrics import score
+    from .runner import RunError, run_in_process, run_processes
+
+    sc = load_scenario(args.scenario)
+    if args.duration is not None:
+        if not args.duration > 0:
+            raise ScenarioError("--duration", f"must be > 0 (got {args.duration})")
+        import dataclasses
+        sc = dataclasses.replace(sc, duration=args.duration,
+                                 shared={**sc.shared, "duration": args.duration})
+    mode = args.mode or sc.mode
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    prog = Progress("run", enabled=not args.quiet)
+    layout = "one process per node" if args.processes else "one process"
+    if not args.quiet:
+        print(f"run: {len(sc.robots)} agents + simulator over DDS, {mode}, {layout}", file=sys.stderr)
+    try:
+        if args.processes:
+            res = run_processes(sc, mode, args.domain, args.executor, progress=prog)
+        else:
+            res = run_in_process(sc, mode, args.domain, args.executor, progress=prog)
+    except RunError as err:
+        print(f"formation-ros: error: {err}", file=sys.stderr)
+        return 1
+    q = res.control_points(sc.law.control_point_offset)
+    report = score(res.times, q, res.names, sc.law, sc.min_clearance, sc.radius_tolerance)
+    dropped = int(res.dropped.sum())
+    print_report(report, args.json,
+                 f"{sc.path}: {len(sc.robots)} robots, {res.times[-1]:.2f} s, DDS {mode} ({layout}), "
+                 f"{res.wall_time:.1f} s wall" + (f", {dropped} non-finite commands dropped" if dropped else ""))
+    return 1 if args.strict and not report.passed else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="formation-ros",
@@ -78,6 +115,18 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("scenario", help="scenario file (ROS 2 parameters YAML)")
     _common_report_options(s)
     s.set_defaults(func=_cmd_simulate)
+
+    r = sub.add_parser("run", help="run a scenario over ROS 2 (simulator node + one agent node per robot)")
+    r.add_argument("scenario", help="scenario file (ROS 2 parameters YAML)")
+    r.add_argument("--mode", choices=["lockstep", "realtime"], help="clock (default: the scenario's mode)")
+    r.add_argument("--processes", action="store_true",
+                   help="start every node as its own OS process (default: all in this process)")
+    r.add_argument("--domain", type=int, help="ROS domain id (default: scenario domain_id, ROS_DOMAIN_ID, 0)")
+    r.add_argument("--executor", choices=["events", "single"],
+                   help="rclpy executor (default: events = rclpy.experimental.EventsExecutor)")
+    r.add_argument("--duration", type=float, help="override the scenario's duration [s]")
+    _common_report_options(r)
+    r.set_defaults(func=_cmd_run)
     return p
 
 

@@ -43,11 +43,16 @@ __all__ = [
     "parse_scenario",
     "law_params_from",
     "flatten",
+    "substeps_of",
+    "check_value",
+    "LAW_KEYS",
+    "MODES",
 ]
 
 SHARED = "/**"
 SIMULATOR = "simulator"
 NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
+MODES = ("lockstep", "realtime")
 
 
 class ScenarioError(ValueError):
@@ -63,7 +68,7 @@ class ScenarioError(ValueError):
 class Key:
     """One parameter: its type, default (``None`` = required), check, unit and meaning."""
 
-    kind: str  # "float", "float_list", "point", "pose", "string_list", "string"
+    kind: str  # "float", "int", "float_list", "point", "pose", "string_list", "string"
     default: Any
     check: Callable[[Any], str | None] | None
     unit: str
@@ -77,6 +82,10 @@ def _positive(x):
 
 def _nonnegative(x):
     return None if x >= 0 else "must be >= 0"
+
+
+def _mode(x):
+    return None if x in MODES else f"must be one of {', '.join(MODES)}"
 
 
 def _nonzero(x):
@@ -102,9 +111,14 @@ SHARED_KEYS: dict[str, Key] = {
     "control_rate": Key("float", 50.0, _positive, "Hz", "rate at which agents compute commands", "> 0"),
     "odom_timeout": Key("float", 0.5, _positive, "s",
                         "an agent with no odometry for this long commands zero and waits", "> 0"),
+    "mode": Key("string", "lockstep", _mode, "",
+                "lockstep: simulated time, the simulator waits for every agent each step; "
+                "realtime: wall-clock timers, as on real robots", "lockstep or realtime"),
     "robots": Key("string_list", None, None, "", "names of the robots (one agent and namespace each)",
                   "unique ROS names, at least one"),
     "duration": Key("float", None, _positive, "s", "length of a run", "> 0"),
+    "domain_id": Key("int", -1, None, "", "ROS domain of `formation-ros run`; -1: ROS_DOMAIN_ID or 0",
+                     "-1 or 0 to 232"),
     "claims.min_clearance": Key("float", 0.0, _nonnegative, "m",
                                 "clearance to every obstacle circle a run must keep (paper: 0.20)", ">= 0"),
     "claims.radius_tolerance": Key("float", 1e-3, _positive, "m",
@@ -115,7 +129,15 @@ SIMULATOR_KEYS: dict[str, Key] = {
     "simulation_rate": Key("float", 200.0, _positive, "Hz",
                            "integration rate; an integer multiple of control_rate", "> 0"),
     "cmd_timeout": Key("float", 0.5, _positive, "s",
-                       "a robot whose last command is older than this stops", "> 0"),
+                       "realtime: a robot whose last command is older than this stops", "> 0"),
+    "odom_rate": Key("float", 50.0, _positive, "Hz",
+                     "realtime: rate of each robot's odometry (lockstep: once per step)", "> 0"),
+    "step_timeout": Key("float", 5.0, _positive, "s",
+                        "lockstep: wall time to wait for an agent's command before the step "
+                        "proceeds with that robot stopped", "> 0"),
+    "trajectory_file": Key("string", "", None, "",
+                           "if set, the simulator writes the run's times and poses there (.npz) when it ends",
+                           "a writable path or empty"),
     "initial_poses.<robot>": Key("pose", None, None, "m, m, rad",
                                  "start pose [x, y, theta] of each robot in robots", "finite"),
 }
@@ -142,7 +164,7 @@ def _is_float(x) -> bool:
     return isinstance(x, float)
 
 
-def _check_value(name: str, key: Key, value: Any) -> Any:
+def check_value(name: str, key: Key, value: Any) -> Any:
     """Type-check and range-check one value; return it in its canonical Python type."""
     kind = key.kind
 
@@ -163,6 +185,12 @@ def _check_value(name: str, key: Key, value: Any) -> Any:
 
     if kind == "float":
         return number(value, name)
+    if kind == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ScenarioError(name, f"must be an integer (got {value!r})")
+        if value != -1 and key.check is None and not 0 <= value <= 232:
+            raise ScenarioError(name, f"must be -1 or a ROS domain id from 0 to 232 (got {value})")
+        return value
     if kind in ("float_list", "point", "pose"):
         if not isinstance(value, (list, tuple)):
             raise ScenarioError(name, f"must be a list of numbers (got {value!r})")
@@ -177,6 +205,9 @@ def _check_value(name: str, key: Key, value: Any) -> Any:
     if kind == "string":
         if not isinstance(value, str):
             raise ScenarioError(name, f"must be a string (got {value!r})")
+        reason = key.check(value) if key.check else None
+        if reason:
+            raise ScenarioError(name, f"{reason} (got {value!r})")
         return value
     raise AssertionError(kind)  # pragma: no cover - table is static
 
@@ -190,7 +221,7 @@ def _read_section(flat: Mapping[str, Any], keys: Mapping[str, Key], section: str
         key = keys.get(name) or extra(name)
         if key is None:
             raise ScenarioError(f"{section}.{name}" if section else name, "unknown key")
-        out[name] = _check_value(name, key, value)
+        out[name] = check_value(name, key, value)
     for name, key in keys.items():
         if "<" in name or name in out:
             continue
@@ -200,6 +231,16 @@ def _read_section(flat: Mapping[str, Any], keys: Mapping[str, Key], section: str
             continue
         out[name] = key.default if not isinstance(key.default, list) else tuple(key.default)
     return out
+
+
+def substeps_of(simulation_rate: float, control_rate: float) -> int:
+    """Integration steps per control period; refused unless a whole number >= 1."""
+    ratio = simulation_rate / control_rate
+    if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+        raise ScenarioError(
+            "simulator.simulation_rate",
+            f"must be an integer multiple of control_rate ({simulation_rate:g} / {control_rate:g} = {ratio:g})")
+    return int(round(ratio))
 
 
 def law_params_from(values: Mapping[str, Any]) -> LawParams:
@@ -250,6 +291,8 @@ class Scenario:
     duration: float
     odom_timeout: float
     cmd_timeout: float
+    mode: str
+    domain_id: int
     min_clearance: float
     radius_tolerance: float
     shared: Mapping[str, Any]
@@ -313,11 +356,7 @@ def parse_scenario(doc: Any, text: str = "", path: str = "") -> Scenario:
         return None
 
     sim = _read_section(sections.get(SIMULATOR, {}), SIMULATOR_KEYS, SIMULATOR, extra=pose_of)
-    ratio = sim["simulation_rate"] / shared["control_rate"]
-    if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
-        raise ScenarioError(
-            "simulator.simulation_rate",
-            f"must be an integer multiple of control_rate ({sim['simulation_rate']:g} / {shared['control_rate']:g} = {ratio:g})")
+    substeps_of(sim["simulation_rate"], shared["control_rate"])
 
     robots = []
     for name in names:
@@ -338,6 +377,7 @@ def parse_scenario(doc: Any, text: str = "", path: str = "") -> Scenario:
         law=law, robots=tuple(robots), control_rate=shared["control_rate"],
         simulation_rate=sim["simulation_rate"], duration=shared["duration"],
         odom_timeout=shared["odom_timeout"], cmd_timeout=sim["cmd_timeout"],
+        mode=shared["mode"], domain_id=shared["domain_id"],
         min_clearance=shared["claims.min_clearance"], radius_tolerance=shared["claims.radius_tolerance"],
         shared=shared, simulator=sim, text=text, path=path,
     )

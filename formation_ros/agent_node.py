@@ -1,0 +1,187 @@
+"""One agent per robot: odometry in, the paper's law, ``cmd_vel`` and the control point's pose out.
+
+In the robot's namespace (e.g. ``/robot_0``): subscribes ``odom`` (nav_msgs/Odometry),
+publishes ``cmd_vel`` (geometry_msgs/Twist: ``linear.x`` = v [m/s], ``angular.z`` = w
+[rad/s]) and ``pose`` (geometry_msgs/PoseStamped of the control point q, heading theta).
+It needs nothing but its own odometry and the target/obstacle parameters.
+
+Modes (parameter ``mode``):
+
+- ``realtime``: a timer at ``control_rate`` turns the latest odometry into a command.
+  With no odometry for ``odom_timeout`` seconds it publishes one zero Twist and waits;
+  it resumes when odometry comes back.
+- ``lockstep``: it answers each new odometry message (by stamp) with one command, at
+  once; time is the simulator's ``/clock`` (``use_sim_time``).
+
+``ros2 run formation_ros agent --ros-args --params-file config/paper.yaml -r __ns:=/robot_0``
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from geometry_msgs.msg import PoseStamped, Twist
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+from .law import control, control_point, side_sign
+from .ros_params import declare_keys, parameter_value, read_values
+from .scenario import LAW_KEYS, SHARED_KEYS, ScenarioError, law_params_from, check_value
+from .unicycle import quaternion_to_yaw, yaw_to_quaternion
+
+__all__ = ["AgentNode", "main", "AGENT_KEYS", "QOS"]
+
+AGENT_KEYS = {k: SHARED_KEYS[k] for k in (*LAW_KEYS, "control_rate", "odom_timeout", "mode")}
+#: Reliable, keep last 10: what every formation topic uses.
+QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def odom_pose(msg: Odometry) -> tuple[float, float, float] | None:
+    """``(x, y, theta)`` of an Odometry message, or ``None`` when a field is not finite."""
+    p, o = msg.pose.pose.position, msg.pose.pose.orientation
+    vals = (p.x, p.y, o.x, o.y, o.z, o.w)
+    if not all(math.isfinite(v) for v in vals):
+        return None
+    return p.x, p.y, quaternion_to_yaw(o.x, o.y, o.z, o.w)
+
+
+class AgentNode(Node):
+    """The agent of one robot.  Construct with the usual :class:`rclpy.node.Node` keywords
+    (``context``, ``namespace``, ``cli_args``, ``parameter_overrides``)."""
+
+    def __init__(self, node_name: str = "agent", **kwargs):
+        super().__init__(node_name, **kwargs)
+        declare_keys(self, AGENT_KEYS)
+        values = read_values(self, AGENT_KEYS)
+        self._values = values
+        self.law = law_params_from(values)  # raises ScenarioError with the field
+        for k in ("control_rate", "odom_timeout", "mode"):
+            values[k] = check_value(k, AGENT_KEYS[k], values[k])
+        self.mode = values["mode"]
+        self.odom_timeout = values["odom_timeout"]
+
+        self.pose = None  # latest (1, 3) pose from odometry
+        self.sign = None  # (1, m) side sign, fixed from the first control point
+        self.last_odom_rx = None  # rclpy Time of the latest odometry (this node's clock)
+        self.stopped = False  # realtime: a zero Twist was sent for stale odometry
+        self.dropped = 0  # odometry messages with a non-finite field
+        self.commands_sent = 0
+        self._frame = "odom"
+        self._stamp = None
+        self._answered = None  # lockstep: stamp (ns) of the last odometry answered
+
+        self.cmd_pub = self.create_publisher(Twist, "cmd_vel", QOS)
+        self.pose_pub = self.create_publisher(PoseStamped, "pose", QOS)
+        self.create_subscription(Odometry, "odom", self._on_odom, QOS)
+        self.timer = None
+        self._start_timer(values["control_rate"])
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+    # -- parameters --------------------------------------------------------------
+    def _start_timer(self, rate: float) -> None:
+        if self.timer is not None:
+            self.destroy_timer(self.timer)
+            self.timer = None
+        if self.mode == "realtime":
+            self.timer = self.create_timer(1.0 / rate, self._on_timer)
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        """Live changes: applied when valid, refused with the validator's reason when not."""
+        new = dict(self._values)
+        for p in params:
+            if p.name in AGENT_KEYS:
+                new[p.name] = parameter_value(p.value)
+        try:
+            law = law_params_from(new)
+            for k in ("control_rate", "odom_timeout", "mode"):
+                new[k] = check_value(k, AGENT_KEYS[k], new[k])
+        except ScenarioError as err:
+            self.get_logger().warning(f"parameter change refused: {err}")
+            return SetParametersResult(successful=False, reason=str(err))
+        geometry_changed = (
+            not np.array_equal(law.target, self.law.target)
+            or not np.array_equal(law.obstacle_centers, self.law.obstacle_centers)
+            or law.control_point_offset != self.law.control_point_offset)
+        rate_changed = new["control_rate"] != self._values["control_rate"] or new["mode"] != self.mode
+        self._values, self.law = new, law
+        self.mode, self.odom_timeout = new["mode"], new["odom_timeout"]
+        if geometry_changed and self.pose is not None:
+            self.sign = self._side_sign(self.pose)  # new problem: sides from where the robot is now
+        if rate_changed:
+            self._start_timer(new["control_rate"])
+        self.get_logger().info("parameters updated: " + ", ".join(p.name for p in params))
+        return SetParametersResult(successful=True)
+
+    # -- control -------------------------------------------------------------------
+    def _side_sign(self, pose):
+        q = control_point(pose, self.law.control_point_offset)
+        return side_sign(q, self.law.target, self.law.obstacle_centers)
+
+    def _on_odom(self, msg: Odometry) -> None:
+        pose = odom_pose(msg)
+        if pose is None:
+            self.dropped += 1
+            if self.dropped == 1:
+                self.get_logger().warning("dropped odometry with a non-finite field (counting further drops)")
+            return
+        self.pose = np.array([pose])
+        self._frame = msg.header.frame_id or "odom"
+        self._stamp = msg.header.stamp
+        self.last_odom_rx = self.get_clock().now()
+        if self.sign is None:
+            self.sign = self._side_sign(self.pose)
+        if self.mode == "lockstep":
+            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            if stamp != self._answered:
+                self._answered = stamp
+                self.publish_command()
+        elif self.stopped:
+            self.stopped = False
+            self.get_logger().info("odometry is back: resuming")
+
+    def _on_timer(self) -> None:
+        if self.pose is None:
+            return
+        age = (self.get_clock().now() - self.last_odom_rx).nanoseconds * 1e-9
+        if age > self.odom_timeout:
+            if not self.stopped:
+                self.stopped = True
+                self.cmd_pub.publish(Twist())
+                self.get_logger().warning(
+                    f"no odometry for {age:.2f} s (> odom_timeout {self.odom_timeout:g} s): stopped, waiting")
+            return
+        self.publish_command()
+
+    def publish_command(self) -> None:
+        """Compute the law on the latest pose and publish ``cmd_vel`` and ``pose``."""
+        v, w = control(self.pose, self.sign, self.law)
+        cmd = Twist()
+        cmd.linear.x = float(v[0])
+        cmd.angular.z = float(w[0])
+        self.cmd_pub.publish(cmd)
+        self.commands_sent += 1
+        q = control_point(self.pose, self.law.control_point_offset)[0]
+        msg = PoseStamped()
+        msg.header.frame_id = self._frame
+        msg.header.stamp = self._stamp
+        msg.pose.position.x, msg.pose.position.y = float(q[0]), float(q[1])
+        _, _, msg.pose.orientation.z, msg.pose.orientation.w = yaw_to_quaternion(float(self.pose[0, 2]))
+        self.pose_pub.publish(msg)
+
+    def destroy_node(self):
+        if self.dropped:
+            self.get_logger().warning(f"dropped {self.dropped} odometry message(s) with non-finite fields")
+        return super().destroy_node()
+
+
+def main(args=None) -> int:
+    """Entry point of ``ros2 run formation_ros agent``."""
+    from .ros_main import run_node
+
+    return run_node(AgentNode, args)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

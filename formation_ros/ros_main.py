@@ -1,0 +1,71 @@
+"""Process plumbing shared by the node executables: init, executor, spin, clean shutdown.
+
+The executor is a choice: ``events`` (``rclpy.experimental.EventsExecutor``, the
+default: the fastest here and it passes every test) or ``single``
+(``SingleThreadedExecutor``); set ``FORMATION_ROS_EXECUTOR`` or pass ``kind``.  Both are
+driven by ``spin_once`` loops, since ``EventsExecutor.spin()`` never returns here.
+"""
+from __future__ import annotations
+
+import os
+import sys
+from typing import Callable
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+from .scenario import ScenarioError
+
+__all__ = ["EXECUTORS", "make_executor", "spin_until", "run_node"]
+
+EXECUTORS = ("events", "single")
+
+
+def make_executor(kind: str | None = None, context=None):
+    """A new executor of ``kind`` (``events`` or ``single``; default from the environment)."""
+    kind = kind or os.environ.get("FORMATION_ROS_EXECUTOR", "events")
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor(context=context)
+    if kind == "single":
+        return SingleThreadedExecutor(context=context)
+    raise ScenarioError("executor", f"must be one of {', '.join(EXECUTORS)} (got {kind!r})")
+
+
+def spin_until(executor, done: Callable[[], bool], context=None, timeout: float | None = None,
+               step: float = 0.05) -> bool:
+    """``spin_once`` until ``done()`` or the context shuts down or ``timeout`` (s, wall)
+    passes; returns ``done()``."""
+    import time
+
+    deadline = None if timeout is None else time.monotonic() + timeout
+    ok = (lambda: context.ok()) if context is not None else rclpy.ok
+    while ok() and not done():
+        if deadline is not None and time.monotonic() > deadline:
+            break
+        executor.spin_once(timeout_sec=step)
+    return done()
+
+
+def run_node(cls, args=None, until: Callable | None = None) -> int:
+    """Run one node class as a process: exit code 0 on Ctrl-C/SIGTERM or when
+    ``until(node)`` holds, 2 with one line on a parameter error."""
+    rclpy.init(args=sys.argv if args is None else args)
+    prog = os.path.basename(sys.argv[0]) or cls.__name__
+    node = None
+    try:
+        node = cls()
+        executor = make_executor()
+        executor.add_node(node)
+        spin_until(executor, (lambda: until(node)) if until else (lambda: False))
+    except ScenarioError as err:
+        print(f"{prog}: error: {err}", file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

@@ -1,0 +1,247 @@
+"""Run a scenario over DDS: the simulator node and one agent node per robot.
+
+Two process layouts from the same node classes:
+
+- :func:`run_in_process`: every node in this process, one private ``Context`` (one DDS
+  participant per node), one executor driven by ``spin_once``;
+- :func:`run_processes`: every node its own OS process, started through the same
+  executables ``ros2 run`` uses, each in its own process group; all of them are stopped
+  on return, on Ctrl-C and on SIGTERM.
+
+Both return a :class:`RunResult` with the simulator's trajectory (times, poses).
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from .law import control_point
+from .scenario import Scenario, ScenarioError
+
+__all__ = ["RunResult", "RunError", "resolve_domain", "run_in_process", "run_processes",
+           "node_parameters", "executable"]
+
+
+class RunError(RuntimeError):
+    """A run that could not complete (a node failed, a deadline passed)."""
+
+
+@dataclass
+class RunResult:
+    """A finished run: ``times (T,)`` s, ``poses (T, n, 3)``, per-robot dropped commands."""
+
+    times: np.ndarray
+    poses: np.ndarray
+    names: tuple[str, ...]
+    mode: str
+    dropped: np.ndarray
+    wall_time: float
+
+    def control_points(self, d: float) -> np.ndarray:
+        return control_point(self.poses.reshape(-1, 3), d).reshape(self.poses.shape[0], -1, 2)
+
+
+def resolve_domain(scenario: Scenario, domain: int | None) -> int:
+    """The option, else the scenario's ``domain_id``, else ``ROS_DOMAIN_ID``, else 0."""
+    if domain is not None:
+        if not 0 <= domain <= 232:
+            raise ScenarioError("--domain", f"must be a ROS domain id from 0 to 232 (got {domain})")
+        return domain
+    if scenario.domain_id >= 0:
+        return scenario.domain_id
+    env = os.environ.get("ROS_DOMAIN_ID", "")
+    return int(env) if env.isdigit() else 0
+
+
+def _deadline(scenario: Scenario, mode: str) -> float:
+    """Wall seconds a run may take before it is declared stuck."""
+    if mode == "realtime":
+        return scenario.duration + 60.0
+    return 120.0 + 2.0 * scenario.duration
+
+
+def node_parameters(scenario: Scenario, mode: str):
+    """``(simulator_overrides, agent_overrides)`` as lists of ``rclpy.parameter.Parameter``."""
+    from rclpy.parameter import Parameter
+
+    def conv(v):
+        return list(v) if isinstance(v, tuple) else v
+
+    shared = {k: conv(v) for k, v in scenario.shared.items()}
+    shared["mode"] = mode
+    sim = dict(shared)
+    sim.update({k: conv(v) for k, v in scenario.simulator.items()})
+    agent = dict(shared, use_sim_time=(mode == "lockstep"))
+    return ([Parameter(k, value=v) for k, v in sim.items()],
+            [Parameter(k, value=v) for k, v in agent.items()])
+
+
+def run_in_process(scenario: Scenario, mode: str | None = None, domain: int | None = None,
+                   executor: str | None = None, progress: Callable | None = None,
+                   timeout: float | None = None, on_nodes: Callable | None = None) -> RunResult:
+    """Run ``scenario`` with all nodes in this process.  ``on_nodes(sim, agents, context,
+    executor)`` is called once the nodes exist (the recorder and tests hook in there)."""
+    import rclpy
+    from rclpy.context import Context
+
+    from .agent_node import AgentNode
+    from .ros_main import make_executor, spin_until
+    from .simulator_node import SimulatorNode
+
+    mode = mode or scenario.mode
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=resolve_domain(scenario, domain), args=[])
+    nodes = []
+    t0 = time.monotonic()
+    try:
+        sim_params, agent_params = node_parameters(scenario, mode)
+        sim = SimulatorNode(context=ctx, parameter_overrides=sim_params)
+        nodes.append(sim)
+        agents = []
+        for name in scenario.names:
+            agents.append(AgentNode(context=ctx, namespace=f"/{name}", parameter_overrides=agent_params))
+            nodes.append(agents[-1])
+        ex = make_executor(executor, ctx)
+        for node in nodes:
+            ex.add_node(node)
+        if on_nodes is not None:
+            on_nodes(sim, agents, ctx, ex)
+        deadline = time.monotonic() + (timeout or _deadline(scenario, mode))
+
+        def finished():
+            if progress is not None:
+                progress(sim.t, scenario.duration, f"t = {sim.t:6.2f} s")
+            return sim.done
+
+        while ctx.ok() and not sim.done:
+            if time.monotonic() > deadline:
+                raise RunError(f"the run did not finish within {deadline - t0:.0f} s "
+                               f"(simulated {sim.t:.2f} of {scenario.duration:g} s)")
+            spin_until(ex, finished, ctx, timeout=0.2)
+        if not sim.done:
+            raise KeyboardInterrupt
+        times, poses = sim.trajectory()
+        return RunResult(times, poses, tuple(scenario.names), mode, sim.dropped.copy(),
+                         time.monotonic() - t0)
+    finally:
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+# -- one process per node ---------------------------------------------------------------
+
+def executable(name: str) -> list[str]:
+    """The command that starts executable ``name`` (``agent``, ``simulator``, ...).
+
+    As ``ros2 run`` would: ``lib/formation_ros/<name>`` under an ament prefix; on plain
+    Python the console script pip installed beside this interpreter; else
+    ``python -m formation_ros.<name>_node`` (the same ``main``)."""
+    for prefix in filter(None, os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep)):
+        exe = Path(prefix) / "lib" / "formation_ros" / name
+        if exe.is_file() and os.access(exe, os.X_OK):
+            return [str(exe)]
+    exe = Path(sys.executable).parent / name
+    if exe.is_file() and os.access(exe, os.X_OK) and (exe.read_bytes()[:200].find(b"python") >= 0):
+        return [str(exe)]
+    return [sys.executable, "-m", f"formation_ros.{name}_node"]
+
+
+def _stop(procs: list[subprocess.Popen], grace: float = 10.0) -> list[int]:
+    """SIGINT every still-running process group, wait, SIGKILL what is left; returns the
+    pids that had to be killed."""
+    for p in procs:
+        if p.poll() is None:
+            try:
+                os.killpg(p.pid, signal.SIGINT)
+            except ProcessLookupError:
+                pass
+    deadline = time.monotonic() + grace
+    killed = []
+    for p in procs:
+        try:
+            p.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            killed.append(p.pid)
+            try:
+                os.killpg(p.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            p.wait()
+    return killed
+
+
+def run_processes(scenario: Scenario, mode: str | None = None, domain: int | None = None,
+                  executor: str | None = None, progress: Callable | None = None,
+                  timeout: float | None = None, log=None) -> RunResult:
+    """Run ``scenario`` with every node as its own OS process (needs ``scenario.path``)."""
+    if not scenario.path:
+        raise ScenarioError("scenario", "--processes needs the scenario as a file")
+    mode = mode or scenario.mode
+    tmp = Path(tempfile.mkdtemp(prefix="formation_ros_run_"))
+    traj = tmp / "trajectory.npz"
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(resolve_domain(scenario, domain))
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    if executor:
+        env["FORMATION_ROS_EXECUTOR"] = executor
+    params = ["--ros-args", "--params-file", str(Path(scenario.path).resolve()), "-p", f"mode:={mode}"]
+    out = log if log is not None else subprocess.DEVNULL
+    procs: list[subprocess.Popen] = []
+    names = ["simulator"] + list(scenario.names)
+    t0 = time.monotonic()
+    old_term = signal.getsignal(signal.SIGTERM)
+
+    def on_term(signum, frame):
+        raise KeyboardInterrupt
+
+    if hasattr(signal, "SIGTERM"):
+        try:
+            signal.signal(signal.SIGTERM, on_term)
+        except ValueError:  # not the main thread
+            old_term = None
+    try:
+        for name in scenario.names:
+            cmd = executable("agent") + params + [
+                "-r", f"__ns:=/{name}", "-p", f"use_sim_time:={'true' if mode == 'lockstep' else 'false'}"]
+            procs.append(subprocess.Popen(cmd, env=env, stdout=out, stderr=out, stdin=subprocess.DEVNULL,
+                                          start_new_session=True))
+        sim_cmd = executable("simulator") + params + ["-p", f"trajectory_file:={traj}"]
+        sim = subprocess.Popen(sim_cmd, env=env, stdout=out, stderr=out, stdin=subprocess.DEVNULL,
+                               start_new_session=True)
+        procs.insert(0, sim)
+        deadline = t0 + (timeout or _deadline(scenario, mode))
+        while sim.poll() is None:
+            if time.monotonic() > deadline:
+                raise RunError(f"the simulator process did not finish within {deadline - t0:.0f} s")
+            for name, p in zip(names[1:], procs[1:]):
+                if p.poll() is not None:
+                    raise RunError(f"the agent process of {name} exited early (code {p.returncode})")
+            if progress is not None and mode == "realtime":
+                progress(time.monotonic() - t0, scenario.duration, f"{time.monotonic() - t0:5.1f} s wall")
+            time.sleep(0.1)
+        if sim.returncode != 0 or not traj.is_file():
+            raise RunError(f"the simulator process failed (exit code {sim.returncode})")
+        if progress is not None:
+            progress(1, 1)
+        data = np.load(traj)
+        return RunResult(data["times"], data["poses"], tuple(scenario.names), mode, data["dropped"],
+                         time.monotonic() - t0)
+    finally:
+        killed = _stop(procs)
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
+        shutil.rmtree(tmp, ignore_errors=True)
+        if killed:
+            print(f"formation-ros: killed {len(killed)} node process(es) that did not stop on SIGINT",
+                  file=sys.stderr)

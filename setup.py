@@ -20,7 +20,8 @@ setup(
     install_requires=["setuptools", "numpy", "PyYAML"],
     extras_require={
         "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-common-interfaces"],
-        "test": ["pytest"],
+        # colcon: the test that builds the package as a ROS 2 workspace would
+        "test": ["pytest", "colcon-core", "colcon-python-setup-py", "colcon-ros"],
     },
     zip_safe=True,
     maintainer="formation_ros maintainers",

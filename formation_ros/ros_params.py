@@ -2,10 +2,9 @@
 into plain Python values for the pure validators in :mod:`formation_ros.scenario`."""
 from __future__ import annotations
 
-import sys
 from typing import Any, Mapping
 
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 from rclpy.exceptions import (
     InvalidParameterTypeException,
     InvalidParameterValueException,
@@ -33,8 +32,8 @@ def _descriptor(name: str, key: Key) -> ParameterDescriptor:
     unit = f" [{key.unit}]" if key.unit else ""
     d = ParameterDescriptor(name=name, type=_TYPES[key.kind].value,
                             description=f"{key.doc}{unit}", additional_constraints=key.range)
-    if key.kind == "float" and key.range.startswith((">", ">=")):
-        d.floating_point_range = [FloatingPointRange(from_value=0.0, to_value=sys.float_info.max, step=0.0)]
+    # Open intervals ("> 0") cannot be a FloatingPointRange: the range goes into
+    # additional_constraints and the scenario validator enforces it, with its own reason.
     if key.kind == "int" and "232" in key.range:
         d.integer_range = [IntegerRange(from_value=-1, to_value=232, step=1)]
     return d

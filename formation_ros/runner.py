@@ -183,8 +183,10 @@ def _stop(procs: list[subprocess.Popen], grace: float = 10.0) -> list[int]:
 
 def run_processes(scenario: Scenario, mode: str | None = None, domain: int | None = None,
                   executor: str | None = None, progress: Callable | None = None,
-                  timeout: float | None = None, log=None) -> RunResult:
-    """Run ``scenario`` with every node as its own OS process (needs ``scenario.path``)."""
+                  timeout: float | None = None, log=None,
+                  on_start: Callable[[list[int]], None] | None = None) -> RunResult:
+    """Run ``scenario`` with every node as its own OS process (needs ``scenario.path``).
+    ``on_start(pids)`` gets the node processes' pids once they are all started."""
     if not scenario.path:
         raise ScenarioError("scenario", "--processes needs the scenario as a file")
     mode = mode or scenario.mode
@@ -220,6 +222,8 @@ def run_processes(scenario: Scenario, mode: str | None = None, domain: int | Non
         sim = subprocess.Popen(sim_cmd, env=env, stdout=out, stderr=out, stdin=subprocess.DEVNULL,
                                start_new_session=True)
         procs.insert(0, sim)
+        if on_start is not None:
+            on_start([p.pid for p in procs])
         deadline = t0 + (timeout or _deadline(scenario, mode))
         while sim.poll() is None:
             if time.monotonic() > deadline:

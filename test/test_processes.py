@@ -1,0 +1,157 @@
+"""One OS process per node: the paper scenario, Ctrl-C/SIGTERM, no process left behind;
+and the package built by colcon as on a ROS 2 install, started as `ros2 run` would."""
+import glob
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from formation_ros.metrics import score
+from formation_ros.runner import run_processes
+from formation_ros.simulation import simulate
+
+
+def alive(pid):
+    """True while ``pid`` exists and is not a zombie."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(") ")[1][0] != "Z"
+    except (FileNotFoundError, ProcessLookupError, IndexError):
+        return False
+
+
+def children_of(pid):
+    out = []
+    for stat in glob.glob("/proc/[0-9]*/stat"):
+        try:
+            with open(stat) as f:
+                parts = f.read().split(") ")[1].split()
+            if int(parts[1]) == pid:
+                out.append(int(stat.split("/")[2]))
+        except (OSError, IndexError, ValueError):
+            pass
+    return out
+
+
+@pytest.fixture()
+def shm_clean():
+    """Fast DDS leaves /dev/shm/fastrtps_* behind processes that were killed: remove new ones."""
+    before = set(glob.glob("/dev/shm/fastrtps_*"))
+    yield
+    for f in set(glob.glob("/dev/shm/fastrtps_*")) - before:
+        try:
+            os.unlink(f)
+        except OSError:
+            pass
+
+
+def test_processes_layout_runs_the_paper_scenario_and_leaves_nothing(paper, domain_id, shm_clean):
+    pids = []
+    res = run_processes(paper, "lockstep", domain=domain_id, on_start=pids.extend)
+    assert len(pids) == 7  # the simulator and six agents, each its own process
+    ref = simulate(paper)
+    assert np.max(np.abs(res.poses[..., :2] - ref.poses[..., :2])) < 1e-9  # lock-step is reproducible
+    rep = score(res.times, res.control_points(0.05), res.names, paper.law, paper.min_clearance,
+                paper.radius_tolerance)
+    assert rep.passed, rep.format_table()
+    assert not [p for p in pids if alive(p)]
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_cli_processes_stop_on_signal_with_no_process_left(paper_path, domain_id, sig, shm_clean):
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+    cli = subprocess.Popen([sys.executable, "-m", "formation_ros.cli", "run", str(paper_path),
+                            "--processes", "--mode", "realtime", "-q"],
+                           env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 30
+        kids = []
+        while len(kids) < 7:
+            assert cli.poll() is None, cli.communicate()
+            assert time.monotonic() < deadline, "node processes did not start"
+            time.sleep(0.05)
+            kids = children_of(cli.pid)
+        grandkids = [g for k in kids for g in children_of(k)]
+        cli.send_signal(sig)
+        out, err = cli.communicate(timeout=30)
+    finally:
+        if cli.poll() is None:
+            cli.kill()
+    assert cli.returncode == 130, err
+    assert "Traceback" not in err
+    deadline = time.monotonic() + 5
+    while [p for p in kids + grandkids if alive(p)] and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not [p for p in kids + grandkids if alive(p)]
+
+
+def test_colcon_build_and_ros2_run_layout(root, tmp_path, domain_id, shm_clean):
+    colcon = Path(sys.executable).parent / "colcon"
+    if not colcon.exists():
+        pytest.fail("colcon is not installed (scripts/setup installs the test extra)")
+    src = tmp_path / "ws" / "src" / "formation_ros"
+    files = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard"], cwd=root,
+                           capture_output=True, text=True, check=True).stdout.split()
+    for rel in files:
+        if (root / rel).is_file():
+            (src / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(root / rel, src / rel)
+    ws = tmp_path / "ws"
+    env = dict(os.environ, PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}")
+    r = subprocess.run([str(colcon), "build", "--base-paths", "src"], cwd=ws, env=env,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    install = ws / "install" / "formation_ros"
+    site = next(install.glob("lib/python3*/site-packages"))
+    env["AMENT_PREFIX_PATH"] = f"{install}{os.pathsep}{sys.prefix}"
+    env["PYTHONPATH"] = str(site)
+    env["ROS_DOMAIN_ID"] = str(domain_id)
+    check = subprocess.run([sys.executable, "-c", (
+        "from ament_index_python.packages import get_package_prefix, get_package_share_directory\n"
+        "print(get_package_prefix('formation_ros')); print(get_package_share_directory('formation_ros'))")],
+        env=env, capture_output=True, text=True, timeout=60)
+    assert check.returncode == 0, check.stderr
+    prefix, share = check.stdout.split()
+    assert Path(prefix) == install and Path(share) == install / "share" / "formation_ros"
+    for exe in ("agent", "simulator"):
+        path = install / "lib" / "formation_ros" / exe
+        assert path.is_file() and os.access(path, os.X_OK), exe
+    config = Path(share) / "config" / "paper.yaml"
+    assert config.is_file()
+
+    # `ros2 run formation_ros agent --ros-args --params-file ... -r __ns:=/robot_0`
+    agent = subprocess.Popen([str(install / "lib" / "formation_ros" / "agent"), "--ros-args",
+                              "--params-file", str(config), "-r", "__ns:=/robot_0"],
+                             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.node import Node
+
+        ctx = Context()
+        rclpy.init(context=ctx, domain_id=domain_id, args=[])
+        probe = Node("probe", context=ctx)
+        try:
+            deadline = time.monotonic() + 20
+            while probe.count_publishers("/robot_0/cmd_vel") < 1:
+                assert agent.poll() is None, agent.communicate()
+                assert time.monotonic() < deadline, "the agent did not come up"
+                time.sleep(0.05)  # polling the ROS graph, with a deadline
+            names = probe.get_node_names_and_namespaces()
+        finally:
+            probe.destroy_node()
+            rclpy.try_shutdown(context=ctx)
+        assert ("agent", "/robot_0") in names
+        agent.send_signal(signal.SIGINT)
+        out, err = agent.communicate(timeout=20)
+    finally:
+        if agent.poll() is None:
+            agent.kill()
+    assert agent.returncode == 0, err
+    assert "Traceback" not in err

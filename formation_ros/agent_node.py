@@ -18,6 +18,7 @@ Modes (parameter ``mode``):
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped, Twist
@@ -26,7 +27,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from .law import control, control_point, side_sign
+from .law import control_one, control_point, side_sign
 from .ros_params import declare_keys, parameter_value, read_values
 from .scenario import LAW_KEYS, SHARED_KEYS, ScenarioError, law_params_from, check_value
 from .unicycle import quaternion_to_yaw, yaw_to_quaternion
@@ -62,16 +63,18 @@ class AgentNode(Node):
         self.mode = values["mode"]
         self.odom_timeout = values["odom_timeout"]
 
-        self.pose = None  # latest (1, 3) pose from odometry
-        self.sign = None  # (1, m) side sign, fixed from the first control point
+        self.pose = None  # latest (x, y, theta) from odometry (m, m, rad)
+        self.sign = None  # side sign per obstacle, fixed from the first control point
         self.last_odom_rx = None  # rclpy Time of the latest odometry (this node's clock)
         self.stopped = False  # realtime: a zero Twist was sent for stale odometry
         self.dropped = 0  # odometry messages with a non-finite field
         self.commands_sent = 0
+        self.first_command_at = self.last_command_at = None  # monotonic s, for rate measurements
         self._frame = "odom"
         self._stamp = None
         self._answered = None  # lockstep: stamp (ns) of the last odometry answered
 
+        self._cmd_msg, self._pose_msg = Twist(), PoseStamped()
         self.cmd_pub = self.create_publisher(Twist, "cmd_vel", QOS)
         self.pose_pub = self.create_publisher(PoseStamped, "pose", QOS)
         self.create_subscription(Odometry, "odom", self._on_odom, QOS)
@@ -115,9 +118,10 @@ class AgentNode(Node):
         return SetParametersResult(successful=True)
 
     # -- control -------------------------------------------------------------------
-    def _side_sign(self, pose):
-        q = control_point(pose, self.law.control_point_offset)
-        return side_sign(q, self.law.target, self.law.obstacle_centers)
+    def _side_sign(self, pose) -> list[float]:
+        """The side sign row (one entry per obstacle) from the control point at ``pose``."""
+        q = control_point(np.array([pose]), self.law.control_point_offset)
+        return side_sign(q, self.law.target, self.law.obstacle_centers)[0].tolist()
 
     def _on_odom(self, msg: Odometry) -> None:
         pose = odom_pose(msg)
@@ -126,18 +130,19 @@ class AgentNode(Node):
             if self.dropped == 1:
                 self.get_logger().warning("dropped odometry with a non-finite field (counting further drops)")
             return
-        self.pose = np.array([pose])
+        self.pose = pose
         self._frame = msg.header.frame_id or "odom"
         self._stamp = msg.header.stamp
-        self.last_odom_rx = self.get_clock().now()
         if self.sign is None:
-            self.sign = self._side_sign(self.pose)
+            self.sign = self._side_sign(pose)
         if self.mode == "lockstep":
             stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
             if stamp != self._answered:
                 self._answered = stamp
                 self.publish_command()
-        elif self.stopped:
+            return
+        self.last_odom_rx = self.get_clock().now()
+        if self.stopped:
             self.stopped = False
             self.get_logger().info("odometry is back: resuming")
 
@@ -156,18 +161,20 @@ class AgentNode(Node):
 
     def publish_command(self) -> None:
         """Compute the law on the latest pose and publish ``cmd_vel`` and ``pose``."""
-        v, w = control(self.pose, self.sign, self.law)
-        cmd = Twist()
-        cmd.linear.x = float(v[0])
-        cmd.angular.z = float(w[0])
+        x, y, th = self.pose
+        v, w, qx, qy = control_one(x, y, th, self.sign, self.law)
+        cmd = self._cmd_msg  # reused: publish() serialises at once
+        cmd.linear.x, cmd.angular.z = v, w
         self.cmd_pub.publish(cmd)
         self.commands_sent += 1
-        q = control_point(self.pose, self.law.control_point_offset)[0]
-        msg = PoseStamped()
+        self.last_command_at = time.monotonic()
+        if self.first_command_at is None:
+            self.first_command_at = self.last_command_at
+        msg = self._pose_msg
         msg.header.frame_id = self._frame
         msg.header.stamp = self._stamp
-        msg.pose.position.x, msg.pose.position.y = float(q[0]), float(q[1])
-        _, _, msg.pose.orientation.z, msg.pose.orientation.w = yaw_to_quaternion(float(self.pose[0, 2]))
+        msg.pose.position.x, msg.pose.position.y = qx, qy
+        _, _, msg.pose.orientation.z, msg.pose.orientation.w = yaw_to_quaternion(th)
         self.pose_pub.publish(msg)
 
     def destroy_node(self):

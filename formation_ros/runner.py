@@ -157,7 +157,7 @@ def executable(name: str) -> list[str]:
     return [sys.executable, "-m", f"formation_ros.{name}_node"]
 
 
-def _stop(procs: list[subprocess.Popen], grace: float = 10.0) -> list[int]:
+def _stop(procs: list[subprocess.Popen], grace: float = 20.0) -> list[int]:
     """SIGINT every still-running process group, wait, SIGKILL what is left; returns the
     pids that had to be killed."""
     for p in procs:

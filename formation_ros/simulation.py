@@ -2,7 +2,7 @@
 
 The law is applied every control period ``1/control_rate`` from the poses at that
 instant; ``(v, w)`` is held while the unicycle is integrated ``substeps`` times at
-``simulation_rate`` (each step exact along its arc).  numpy only, no ROS.
+``simulation_rate`` (each sample exact along the period's arc).  numpy only, no ROS.
 """
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ import numpy as np
 
 from .law import LawParams, control, control_point, side_sign
 from .scenario import Scenario
-from .unicycle import integrate_arc
+from .unicycle import integrate_period
 
 __all__ = ["Trajectory", "simulate", "run_loop"]
 
@@ -57,12 +57,12 @@ def run_loop(
     k = 0
     for step in range(control_steps):
         v, w = control(poses, sign, law)
-        for _ in range(substeps):
-            poses = integrate_arc(poses, v, w, dt)
-            if record:
-                cmds[k, :, 0], cmds[k, :, 1] = v, w
-                k += 1
-                hist[k] = poses
+        period = integrate_period(poses, v, w, dt, substeps)
+        poses = period[-1]
+        if record:
+            cmds[k:k + substeps, :, 0], cmds[k:k + substeps, :, 1] = v, w
+            hist[k + 1:k + 1 + substeps] = period
+            k += substeps
         if progress is not None and (step % every == 0 or step == control_steps - 1):
             progress(step + 1, control_steps)
     if not record:

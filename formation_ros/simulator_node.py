@@ -39,7 +39,7 @@ from .ros_params import declare_keys, read_values
 from .scenario import (
     NAME_RE, SHARED_KEYS, SIMULATOR_KEYS, ScenarioError, check_value, substeps_of,
 )
-from .unicycle import integrate_arc, yaw_to_quaternion
+from .unicycle import integrate_arc, integrate_period, yaw_to_quaternion
 
 __all__ = ["SimulatorNode", "main", "SIM_KEYS"]
 
@@ -100,10 +100,12 @@ class SimulatorNode(Node):
         self.t = 0.0
         self.done = False
         self.started = False
+        self.wall_started = self.wall_finished = None  # monotonic times of the first step and the end
         self._times = [0.0]
         self._hist = [self.poses.copy()]
         self._answered = np.zeros(self.n, dtype=bool)
         self._absent: set[int] = set()
+        self._pending = self.n
         self._step_t0 = 0.0
         self._last_send = 0.0
         self._created = time.monotonic()
@@ -111,6 +113,12 @@ class SimulatorNode(Node):
         self._last_odom_t = -math.inf
 
         self.odom_pubs = [self.create_publisher(Odometry, f"/{r}/odom", QOS) for r in names]
+        self._odom_msgs = []
+        for r in names:
+            msg = Odometry()
+            msg.header.frame_id = "odom"
+            msg.child_frame_id = f"{r}/base_link"
+            self._odom_msgs.append(msg)
         self.cmd_subs = [
             self.create_subscription(Twist, f"/{r}/cmd_vel", lambda m, i=i: self._on_cmd(i, m), QOS)
             for i, r in enumerate(names)]
@@ -125,9 +133,10 @@ class SimulatorNode(Node):
 
     # -- commands ----------------------------------------------------------------------
     def _on_cmd(self, i: int, msg: Twist) -> None:
-        v, w = msg.linear.x, msg.angular.z
-        fields = (v, msg.linear.y, msg.linear.z, msg.angular.x, msg.angular.y, w)
-        if not all(math.isfinite(x) for x in fields):
+        lin, ang = msg.linear, msg.angular
+        v, w = lin.x, ang.z
+        if not (math.isfinite(v) and math.isfinite(w) and math.isfinite(lin.y) and math.isfinite(lin.z)
+                and math.isfinite(ang.x) and math.isfinite(ang.y)):
             self.dropped[i] += 1
             if self.dropped[i] == 1:
                 self.get_logger().warning(
@@ -136,13 +145,16 @@ class SimulatorNode(Node):
         if self.done:
             return
         self.cmd[i] = (v, w)
-        self.cmd_rx[i] = time.monotonic()
-        if self.mode == "lockstep" and self.started:
+        if self.mode == "realtime":
+            self.cmd_rx[i] = time.monotonic()
+        elif self.started and not self._answered[i]:
             self._answered[i] = True
             if i in self._absent:
                 self._absent.discard(i)
                 self.get_logger().info(f"{self.names[i]}: its agent answers again")
-            if all(self._answered[j] or j in self._absent for j in range(self.n)):
+            else:
+                self._pending -= 1
+            if self._pending == 0:
                 self._advance()
 
     # -- lock-step ---------------------------------------------------------------------
@@ -163,6 +175,7 @@ class SimulatorNode(Node):
                 self.get_logger().warning(
                     f"starting without agents for {', '.join(missing)} (not matched in {self.step_timeout:g} s)")
             self.started = True
+            self.wall_started = now
             self._publish_step()
             return
         waiting = [j for j in range(self.n) if not self._answered[j] and j not in self._absent]
@@ -183,6 +196,7 @@ class SimulatorNode(Node):
         clock.clock = self._stamp()
         self.clock_pub.publish(clock)
         self._answered[:] = False
+        self._pending = self.n - len(self._absent)  # answers still awaited this step
         self._step_t0 = self._last_send = time.monotonic()
         self._publish_odom(range(self.n))
 
@@ -190,10 +204,10 @@ class SimulatorNode(Node):
         for j in range(self.n):
             if not self._answered[j]:
                 self.cmd[j] = 0.0
-        v, w = self.cmd[:, 0].copy(), self.cmd[:, 1].copy()
-        for _ in range(self.substeps):
-            self.poses = integrate_arc(self.poses, v, w, self.dt)
-            self._hist.append(self.poses)
+        period = integrate_period(self.poses, self.cmd[:, 0].copy(), self.cmd[:, 1].copy(),
+                                  self.dt, self.substeps)
+        self.poses = period[-1]
+        self._hist.extend(period)
         self.step += 1
         self.t = self.step * self.control_period
         self._times.extend([0.0] * self.substeps)  # lock-step times are k * dt, set in trajectory()
@@ -211,7 +225,8 @@ class SimulatorNode(Node):
         now = time.monotonic()
         dt = self.dt if self._last_tick is None else min(now - self._last_tick, self.cmd_timeout)
         self._last_tick = now
-        self.started = True
+        if not self.started:
+            self.started, self.wall_started = True, now
         stale = now - self.cmd_rx > self.cmd_timeout
         self.cmd[stale] = 0.0
         self.poses = integrate_arc(self.poses, self.cmd[:, 0], self.cmd[:, 1], dt)
@@ -233,16 +248,15 @@ class SimulatorNode(Node):
     def _publish_odom(self, which) -> None:
         stamp = self._stamp()
         for i in which:
-            x, y, th = self.poses[i]
-            msg = Odometry()
+            x, y, th = self.poses[i].tolist()
+            msg = self._odom_msgs[i]  # reused: publish() serialises at once
             msg.header.stamp = stamp
-            msg.header.frame_id = "odom"
-            msg.child_frame_id = f"{self.names[i]}/base_link"
-            msg.pose.pose.position.x, msg.pose.pose.position.y = float(x), float(y)
-            q = yaw_to_quaternion(float(th))
-            o = msg.pose.pose.orientation
-            o.x, o.y, o.z, o.w = q
-            msg.twist.twist.linear.x, msg.twist.twist.angular.z = float(self.cmd[i, 0]), float(self.cmd[i, 1])
+            pose = msg.pose.pose
+            pose.position.x, pose.position.y = x, y
+            o = pose.orientation  # x, y stay 0: a rotation about z
+            _, _, o.z, o.w = yaw_to_quaternion(th)
+            twist = msg.twist.twist
+            twist.linear.x, twist.angular.z = self.cmd[i].tolist()
             self.odom_pubs[i].publish(msg)
 
     def trajectory(self) -> tuple[np.ndarray, np.ndarray]:
@@ -256,6 +270,7 @@ class SimulatorNode(Node):
 
     def _finish(self) -> None:
         self.done = True
+        self.wall_finished = time.monotonic()
         times, poses = self.trajectory()
         self.get_logger().info(f"run finished: {self.t:.3f} s simulated, {len(times)} samples")
         if self.trajectory_file:

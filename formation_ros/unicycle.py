@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 
-__all__ = ["integrate_arc", "wrap_angle", "yaw_to_quaternion", "quaternion_to_yaw"]
+__all__ = ["integrate_arc", "integrate_period", "wrap_angle", "yaw_to_quaternion", "quaternion_to_yaw"]
 
 
 def integrate_arc(poses: np.ndarray, v: np.ndarray, w: np.ndarray, dt: float) -> np.ndarray:
@@ -26,6 +26,24 @@ def integrate_arc(poses: np.ndarray, v: np.ndarray, w: np.ndarray, dt: float) ->
     out[:, 0] = poses[:, 0] + chord * np.cos(half)
     out[:, 1] = poses[:, 1] + chord * np.sin(half)
     out[:, 2] = poses[:, 2] + a
+    return out
+
+
+def integrate_period(poses: np.ndarray, v: np.ndarray, w: np.ndarray, dt: float, k: int) -> np.ndarray:
+    """The poses after ``1, 2, ..., k`` steps of ``dt`` seconds with ``(v, w)`` held: ``(k, n, 3)``.
+
+    Each sample is the exact arc from ``poses`` (not ``k`` chained arcs), in one
+    vectorised call: what the headless simulation and the simulator node both use for
+    one control period, so their trajectories agree to rounding.
+    """
+    t = dt * np.arange(1, k + 1)[:, None]  # (k, 1)
+    a = w[None, :] * t
+    half = poses[None, :, 2] + 0.5 * a
+    chord = v[None, :] * t * np.sinc(a / (2.0 * np.pi))
+    out = np.empty((k,) + poses.shape)
+    out[..., 0] = poses[None, :, 0] + chord * np.cos(half)
+    out[..., 1] = poses[None, :, 1] + chord * np.sin(half)
+    out[..., 2] = poses[None, :, 2] + a
     return out
 
 

@@ -139,15 +139,14 @@ def test_colcon_build_and_ros2_run_layout(root, tmp_path, domain_id, shm_clean):
         probe = Node("probe", context=ctx)
         try:
             deadline = time.monotonic() + 20
-            while probe.count_publishers("/robot_0/cmd_vel") < 1:
+            while probe.count_publishers("/robot_0/cmd_vel") < 1 or \
+                    ("agent", "/robot_0") not in probe.get_node_names_and_namespaces():
                 assert agent.poll() is None, agent.communicate()
                 assert time.monotonic() < deadline, "the agent did not come up"
                 time.sleep(0.05)  # polling the ROS graph, with a deadline
-            names = probe.get_node_names_and_namespaces()
         finally:
             probe.destroy_node()
             rclpy.try_shutdown(context=ctx)
-        assert ("agent", "/robot_0") in names
         agent.send_signal(signal.SIGINT)
         out, err = agent.communicate(timeout=20)
     finally:

@@ -1,0 +1,319 @@
+#!/usr/bin/env python3
+"""The closed loop over DDS against raw rclpy baselines measured in the same run.
+
+For each executor (``events`` = rclpy.experimental.EventsExecutor, ``single`` =
+SingleThreadedExecutor, both driven by ``spin_once`` loops):
+
+1. lock-step, 6 robots, one process: formation steps/s ÷ a raw ping-pong that sends
+   the same messages per step (/clock + 6 Odometry out, 6 Twist + 6 PoseStamped back,
+   no law, no integration), and the paper scenario's real-time factor;
+2. real time, one process: achieved control rate ÷ commanded at 50 Hz for 6 robots,
+   then the largest number of robots still at >= 0.95 of 50 Hz and of 10 Hz, next
+   to the raw in-process message throughput (Twist, publish -> callback);
+3. the same real-time search with one process per node (``--processes``).
+
+Peak memory: the benchmark process's own peak RSS (in-process runs) and the largest
+peak RSS of one node process.  Run on demand (a few minutes)::
+
+    .venv/bin/python benchmarks/bench_dds.py [--executors events single] [--quick]
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+os.environ.setdefault("ROS_LOG_DIR", tempfile.mkdtemp(prefix="bench_ros_log_"))
+
+import rclpy  # noqa: E402
+from geometry_msgs.msg import PoseStamped, Twist  # noqa: E402
+from nav_msgs.msg import Odometry  # noqa: E402
+from rclpy.context import Context  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+
+from formation_ros.agent_node import QOS  # noqa: E402
+from formation_ros.ros_main import make_executor  # noqa: E402
+from formation_ros.runner import run_in_process, run_processes  # noqa: E402
+from formation_ros.scenario import load_scenario  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+_domain = [40 + os.getpid() % 50]
+
+
+def next_domain() -> int:
+    _domain[0] += 1
+    return _domain[0]
+
+
+def context() -> Context:
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=next_domain(), args=[])
+    return ctx
+
+
+# -- raw baselines -----------------------------------------------------------------------
+
+def raw_pingpong(n: int, steps: int, kind: str) -> float:
+    """Steps/s of a lock-step ping-pong with the formation's messages and no computation."""
+    ctx = context()
+    hub = Node("hub", context=ctx)
+    clock_pub = hub.create_publisher(Clock, "/clock", QOS)
+    odom_pubs = [hub.create_publisher(Odometry, f"/r{i}/odom", QOS) for i in range(n)]
+    state = {"got": 0, "step": 0, "t0": None, "t1": None}
+    odoms = [Odometry() for _ in range(n)]
+
+    def send():
+        c = Clock()
+        c.clock.sec = state["step"]
+        clock_pub.publish(c)
+        for i, p in enumerate(odom_pubs):
+            m = odoms[i]
+            m.header.stamp.sec = state["step"]
+            m.pose.pose.position.x = float(state["step"])
+            p.publish(m)
+
+    def on_cmd(_msg):
+        state["got"] += 1
+        if state["got"] == n:
+            state["got"] = 0
+            state["step"] += 1
+            if state["step"] >= steps:
+                state["t1"] = time.monotonic()
+            else:
+                send()
+
+    for i in range(n):
+        hub.create_subscription(Twist, f"/r{i}/cmd_vel", on_cmd, QOS)
+    agents = []
+    for i in range(n):
+        a = Node("agent", namespace=f"/r{i}", context=ctx)
+        cmd_pub = a.create_publisher(Twist, "cmd_vel", QOS)
+        pose_pub = a.create_publisher(PoseStamped, "pose", QOS)
+        tw, ps = Twist(), PoseStamped()
+
+        def on_odom(m, cmd_pub=cmd_pub, pose_pub=pose_pub, tw=tw, ps=ps):
+            tw.linear.x = m.pose.pose.position.x
+            cmd_pub.publish(tw)
+            ps.header.stamp = m.header.stamp
+            pose_pub.publish(ps)
+
+        a.create_subscription(Odometry, "odom", on_odom, QOS)
+        # the formation's agents run on /clock (use_sim_time): the same messages arrive here
+        a.create_subscription(Clock, "/clock", lambda _m: None, QOS)
+        agents.append(a)
+    ex = make_executor(kind, ctx)
+    for node in [hub, *agents]:
+        ex.add_node(node)
+    try:
+        deadline = time.monotonic() + 20
+        while not all(p.get_subscription_count() for p in odom_pubs) and time.monotonic() < deadline:
+            ex.spin_once(timeout_sec=0.05)
+        state["t0"] = time.monotonic()
+        send()
+        while state["t1"] is None and time.monotonic() < deadline + 120:
+            ex.spin_once(timeout_sec=0.1)
+        return steps / (state["t1"] - state["t0"])
+    finally:
+        for node in [hub, *agents]:
+            node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+def raw_throughput(kind: str, seconds: float = 2.0) -> float:
+    """Twist messages/s from a publisher to a subscription in one process (batches of 20,
+    reliable, a queue deep enough to hold a batch)."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    ctx = context()
+    node = Node("thr", context=ctx)
+    pub = node.create_publisher(Twist, "/thr", qos)
+    got = [0]
+    node.create_subscription(Twist, "/thr", lambda m: got.__setitem__(0, got[0] + 1), qos)
+    ex = make_executor(kind, ctx)
+    ex.add_node(node)
+    try:
+        msg, sent = Twist(), 0
+        deadline = time.monotonic() + 10
+        while got[0] == 0 and time.monotonic() < deadline:  # until matched both ways
+            pub.publish(msg)
+            ex.spin_once(timeout_sec=0.05)
+        while True:  # drain the warm-up messages
+            before = got[0]
+            ex.spin_once(timeout_sec=0.1)
+            if got[0] == before:
+                break
+        got[0] = 0
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < seconds:
+            for _ in range(20):
+                pub.publish(msg)
+            sent += 20
+            while got[0] < sent and time.monotonic() - t0 < seconds + 5:
+                ex.spin_once(timeout_sec=0.05)
+        return got[0] / (time.monotonic() - t0)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+# -- the formation -----------------------------------------------------------------------
+
+def scenario_file(n: int, rate: float, duration: float, mode: str, tmp: Path) -> Path:
+    """The paper's law with ``n`` robots in a column 3 m from the target."""
+    poses = "\n".join(f"      r{i}: [3.0, {0.15 * (i - (n - 1) / 2):.3f}, 3.14159]" for i in range(n))
+    text = (ROOT / "config" / "paper.yaml").read_text().split("simulator:")[0]
+    text = text.replace("control_rate: 50.0", f"control_rate: {rate:.1f}")
+    text = text.replace("duration: 25.0", f"duration: {duration:.1f}")
+    robots = ", ".join(f"r{i}" for i in range(n))
+    text = text.replace("robots: [robot_0, robot_1, robot_2, robot_3, robot_4, robot_5]", f"robots: [{robots}]")
+    text = text.replace("ros__parameters:", f"ros__parameters:\n    mode: {mode}", 1)
+    text += (f"simulator:\n  ros__parameters:\n    simulation_rate: {2 * rate:.1f}\n"
+             f"    odom_rate: {rate:.1f}\n    initial_poses:\n{poses}\n")
+    path = tmp / f"bench_{n}_{rate:g}_{mode}.yaml"
+    path.write_text(text)
+    return path
+
+
+def formation_lockstep(kind: str, steps: int) -> tuple[float, float]:
+    """(steps/s, real-time factor) of the paper scenario in lock-step, one process."""
+    sc = load_scenario(ROOT / "config" / "paper.yaml")
+    dur = steps / sc.control_rate
+    sc = dataclasses.replace(sc, duration=dur, shared={**sc.shared, "duration": dur})
+    nodes = {}
+    run_in_process(sc, "lockstep", domain=next_domain(), executor=kind,
+                   on_nodes=lambda sim, agents, ctx, ex: nodes.update(sim=sim))
+    sim = nodes["sim"]
+    wall = sim.wall_finished - sim.wall_started
+    return steps / wall, dur / wall
+
+
+def realtime_in_process(kind: str, n: int, rate: float, duration: float, tmp: Path) -> float:
+    """Mean over robots of achieved ÷ commanded control rate, all nodes in this process."""
+    sc = load_scenario(scenario_file(n, rate, duration, "realtime", tmp))
+    nodes = {}
+    run_in_process(sc, "realtime", domain=next_domain(), executor=kind,
+                   on_nodes=lambda sim, agents, ctx, ex: nodes.update(agents=agents))
+    ratios = []
+    for a in nodes["agents"]:
+        if a.commands_sent < 2:
+            ratios.append(0.0)
+            continue
+        ratios.append((a.commands_sent - 1) / (a.last_command_at - a.first_command_at) / rate)
+    return float(np.mean(ratios))
+
+
+def realtime_processes(kind: str, n: int, rate: float, duration: float, tmp: Path) -> tuple[float, int]:
+    """(mean achieved ÷ commanded rate, peak RSS kB of one node process), a process per node.
+
+    A raw counter in this process timestamps every cmd_vel (its own context and thread)."""
+    path = scenario_file(n, rate, duration, "realtime", tmp)
+    sc = load_scenario(path)
+    domain = next_domain()
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain, args=[])
+    node = Node("counter", context=ctx)
+    stamps = {f"r{i}": [] for i in range(n)}
+    for r in stamps:
+        node.create_subscription(Twist, f"/{r}/cmd_vel", lambda _m, r=r: stamps[r].append(time.monotonic()),
+                                 QOS, raw=True)
+    ex = make_executor(kind, ctx)
+    ex.add_node(node)
+    stop = threading.Event()
+
+    def spin():
+        while not stop.is_set():
+            ex.spin_once(timeout_sec=0.05)
+
+    th = threading.Thread(target=spin, daemon=True)
+    th.start()
+    try:
+        run_processes(sc, "realtime", domain=domain, executor=kind)
+    finally:
+        stop.set()
+        th.join(5)
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    ratios = []
+    for r, ts in stamps.items():
+        # the steady part: skip the first second of each robot (process start-up)
+        ts = [t for t in ts if ts and t > ts[0] + 1.0]
+        ratios.append(0.0 if len(ts) < 2 else (len(ts) - 1) / (ts[-1] - ts[0]) / rate)
+    peak_child = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    return float(np.mean(ratios)), peak_child
+
+
+def largest(fn, sizes, threshold=0.95):
+    """Grow n along ``sizes`` while ``fn(n) >= threshold``; returns (largest passing n, log)."""
+    best, log = 0, []
+    for n in sizes:
+        r = fn(n)
+        log.append((n, r))
+        if r < threshold:
+            break
+        best = n
+    return best, log
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--executors", nargs="*", default=["events", "single"], choices=["events", "single"])
+    ap.add_argument("--steps", type=int, default=1000, help="lock-step steps per measurement")
+    ap.add_argument("--rounds", type=int, default=3, help="lock-step rounds (best kept)")
+    ap.add_argument("--duration", type=float, default=6.0, help="seconds per real-time trial")
+    ap.add_argument("--quick", action="store_true", help="fewer sizes in the searches")
+    args = ap.parse_args()
+    tmp = Path(tempfile.mkdtemp(prefix="bench_dds_"))
+    sizes_in = [6, 12, 24, 48] if args.quick else [6, 12, 18, 24, 36, 48, 72, 96]
+    sizes_proc = [6, 12, 24] if args.quick else [6, 12, 18, 24, 36, 48]
+
+    for kind in args.executors:
+        print(f"== executor: {kind}")
+        raws, ours, rtfs = [], [], []
+        for _ in range(args.rounds):  # interleaved, best of each: the machine is noisy
+            raws.append(raw_pingpong(6, args.steps, kind))
+            o, rtf = formation_lockstep(kind, args.steps)
+            ours.append(o)
+            rtfs.append(rtf)
+        pairs = sorted(o / r for o, r in zip(ours, raws))
+        print(f"lock-step, 6 robots: formation {max(ours):7.1f} steps/s, raw ping-pong {max(raws):7.1f} steps/s "
+              f"(best of {args.rounds}), ratio {max(ours) / max(raws):.2f} (goal >= 0.7; per-round "
+              f"{', '.join(f'{p:.2f}' for p in pairs)}); paper scenario real-time factor {max(rtfs):.1f}x "
+              f"(goal >= 10)")
+        thr = raw_throughput(kind)
+        print(f"raw in-process throughput: {thr:9.0f} Twist msgs/s")
+        r6 = realtime_in_process(kind, 6, 50.0, args.duration, tmp)
+        print(f"real time, 6 robots at 50 Hz, one process: achieved/commanded {r6:.3f} (goal >= 0.99)")
+        for rate in (50.0, 10.0):
+            best, log = largest(lambda n: realtime_in_process(kind, n, rate, args.duration, tmp), sizes_in)
+            steps = ", ".join(f"{n}: {r:.3f}" for n, r in log)
+            print(f"real time at {rate:g} Hz, one process: largest n with >= 0.95 = {best}  ({steps})")
+        print(f"peak RSS of this process: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB")
+        for rate in (50.0, 10.0):
+            peak = [0]
+
+            def trial(n):
+                r, p = realtime_processes(kind, n, rate, args.duration, tmp)
+                peak[0] = max(peak[0], p)
+                return r
+
+            best, log = largest(trial, sizes_proc)
+            steps = ", ".join(f"{n}: {r:.3f}" for n, r in log)
+            print(f"real time at {rate:g} Hz, --processes: largest n with >= 0.95 = {best}  ({steps})")
+        print(f"peak RSS of one node process: {peak[0] / 1024:.0f} MB")
+        sys.stdout.flush()
+
+
+if __name__ == "__main__":
+    main()

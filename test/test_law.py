@@ -146,3 +146,22 @@ def test_regulator_eq29_value():
     sign = np.array([[1.0, -1.0], [-1.0, -1.0]])
     np.testing.assert_allclose(law.regulator(e, delta, sign, 3.0),
                                [3 * 2 * (2 - 1), 3 * -1 * (-4 - 0.5)])
+
+
+@pytest.mark.parametrize("saturate", [False, True])
+def test_control_one_equals_vectorised_control(saturate):
+    """The agent node's plain-float path is the same law as the vectorised one."""
+    for m in (0, 1, 3):
+        p = random_params(saturate, m=max(m, 1))
+        if m == 0:
+            p = LawParams(target=p.target, circle_radius=p.circle_radius, k_a=p.k_a, k_nu=p.k_nu,
+                          control_point_offset=p.control_point_offset, u_max=p.u_max, v_max=p.v_max,
+                          w_max=p.w_max)
+        poses = random_poses(300)
+        q = law.control_point(poses, p.control_point_offset)
+        sign = law.side_sign(q, p.target, p.obstacle_centers)
+        v, w = law.control(poses, sign, p)
+        one = np.array([law.control_one(*poses[i], sign[i].tolist(), p) for i in range(len(poses))])
+        np.testing.assert_allclose(one[:, 0], v, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(one[:, 1], w, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(one[:, 2:], q, rtol=0, atol=1e-12)

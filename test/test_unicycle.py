@@ -45,3 +45,16 @@ def test_zero_turn_is_a_straight_line_and_splitting_is_consistent():
 def test_quaternion_round_trip():
     for th in np.linspace(-7, 7, 57):
         assert abs(wrap_angle(quaternion_to_yaw(*yaw_to_quaternion(th)) - th)) < 1e-14
+
+
+def test_period_samples_equal_chained_arcs():
+    from formation_ros.unicycle import integrate_period
+
+    rng = np.random.default_rng(3)
+    poses = np.column_stack((rng.uniform(-3, 3, (50, 2)), rng.uniform(-4, 4, 50)))
+    v, w = rng.uniform(-1, 1, 50), rng.uniform(-6, 6, 50)
+    period = integrate_period(poses, v, w, 0.005, 4)
+    p = poses
+    for k in range(4):
+        p = integrate_arc(p, v, w, 0.005)
+        np.testing.assert_allclose(period[k], p, atol=1e-14)

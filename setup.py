@@ -32,8 +32,8 @@ setup(
         "console_scripts": [
             "formation-ros = formation_ros.cli:main",
             # the node executables of `ros2 run formation_ros <exe>`
-            "agent = formation_ros.agent_node:main",
-            "simulator = formation_ros.simulator_node:main",
+            "agent = formation_ros.entry:agent",
+            "simulator = formation_ros.entry:simulator",
         ],
     },
 )

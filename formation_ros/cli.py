@@ -54,14 +54,14 @@ def print_report(report, as_json: bool, header: str = "") -> None:
 
 
 def _cmd_simulate(args) -> int:
-    from .metrics import score
+    from .metrics import score_poses
     from .simulation import simulate
 
     sc = load_scenario(args.scenario)
     prog = Progress("simulate", enabled=not args.quiet)
     traj = simulate(sc, progress=prog)
-    report = score(traj.times, traj.control_points, traj.names, sc.law,
-                   sc.min_clearance, sc.radius_tolerance)
+    k = sc.substeps  # scored at the control instants, where the simulator node publishes odometry
+    report = score_poses(traj.times[::k], traj.poses[::k], traj.names, sc)
     print_report(report, args.json,
                  f"{sc.path}: {len(sc.robots)} robots, {sc.duration:g} s, headless simulation")
     return 1 if args.strict and not report.passed else 0
@@ -70,7 +70,7 @@ def _cmd_simulate(args) -> int:
 def _cmd_run(args) -> int:
     import os
 
-    from .metrics import score
+    from .metrics import score_poses
     from .runner import RunError, run_in_process, run_processes
 
     sc = load_scenario(args.scenario)
@@ -87,15 +87,15 @@ def _cmd_run(args) -> int:
     if not args.quiet:
         print(f"run: {len(sc.robots)} agents + simulator over DDS, {mode}, {layout}", file=sys.stderr)
     try:
+        level = "info" if args.verbose else "warn"
         if args.processes:
-            res = run_processes(sc, mode, args.domain, args.executor, progress=prog)
+            res = run_processes(sc, mode, args.domain, args.executor, progress=prog, log_level=level)
         else:
-            res = run_in_process(sc, mode, args.domain, args.executor, progress=prog)
+            res = run_in_process(sc, mode, args.domain, args.executor, progress=prog, log_level=level)
     except RunError as err:
         print(f"formation-ros: error: {err}", file=sys.stderr)
         return 1
-    q = res.control_points(sc.law.control_point_offset)
-    report = score(res.times, q, res.names, sc.law, sc.min_clearance, sc.radius_tolerance)
+    report = score_poses(res.odom_times, res.odom_poses, res.names, sc)
     dropped = int(res.dropped.sum())
     print_report(report, args.json,
                  f"{sc.path}: {len(sc.robots)} robots, {res.times[-1]:.2f} s, DDS {mode} ({layout}), "
@@ -125,6 +125,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--executor", choices=["events", "single"],
                    help="rclpy executor (default: events = rclpy.experimental.EventsExecutor)")
     r.add_argument("--duration", type=float, help="override the scenario's duration [s]")
+    r.add_argument("-v", "--verbose", action="store_true", help="the nodes' INFO log lines too (default: warnings)")
     _common_report_options(r)
     r.set_defaults(func=_cmd_run)
     return p

@@ -12,7 +12,7 @@ import numpy as np
 
 from .law import LawParams
 
-__all__ = ["RobotScore", "Report", "score", "LYAPUNOV_TOLERANCE"]
+__all__ = ["RobotScore", "Report", "score", "score_poses", "LYAPUNOV_TOLERANCE"]
 
 #: Allowed growth of |e_i| between two samples (m^2), relative to the largest |e_i|:
 #: floating-point noise, not a property of the law.
@@ -175,3 +175,17 @@ def score(times: np.ndarray, q: np.ndarray, names, law: LawParams,
         }
     return Report(robots=tuple(robots), min_clearance_bound=min_clearance,
                   radius_tolerance=radius_tolerance, has_obstacles=has_obs, claims=claims)
+
+
+def score_poses(times: np.ndarray, poses: np.ndarray, names, scenario) -> Report:
+    """Score robot poses ``(T, n, 3)`` of a :class:`~formation_ros.scenario.Scenario`: the
+    control points are computed with its offset ``d``, the bounds are its claims.
+
+    Runs are scored at the odometry instants (once per control period in lock-step and
+    headless, at ``odom_rate`` in real time), which is also what a recording holds, so a
+    live run and its recording give the same numbers."""
+    from .law import control_point
+
+    poses = np.asarray(poses, dtype=float)
+    q = control_point(poses.reshape(-1, 3), scenario.law.control_point_offset).reshape(poses.shape[0], -1, 2)
+    return score(times, q, names, scenario.law, scenario.min_clearance, scenario.radius_tolerance)

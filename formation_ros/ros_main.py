@@ -51,11 +51,24 @@ def spin_until(executor, done: Callable[[], bool], context=None, timeout: float 
 def run_node(cls, args=None, until: Callable | None = None) -> int:
     """Run one node class as a process: exit code 0 on Ctrl-C/SIGTERM or when
     ``until(node)`` holds, 2 with one line on a parameter error."""
+    import warnings
+
     rclpy.init(args=sys.argv if args is None else args)
     prog = os.path.basename(sys.argv[0]) or cls.__name__
     node = None
     try:
-        node = cls()
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            try:
+                node = cls()
+            except ScenarioError:
+                raise
+            except Exception:
+                if not rclpy.ok():  # a signal arrived while the node was being built
+                    return 0
+                raise
+        for w in caught:
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
         executor = make_executor()
         executor.add_node(node)
         spin_until(executor, (lambda: until(node)) if until else (lambda: False))

@@ -38,7 +38,9 @@ class RunError(RuntimeError):
 
 @dataclass
 class RunResult:
-    """A finished run: ``times (T,)`` s, ``poses (T, n, 3)``, per-robot dropped commands."""
+    """A finished run: the simulator's ``times (T,)`` s and ``poses (T, n, 3)`` at every
+    integration step, the published odometry ``odom_times (K,)``, ``odom_poses (K, n, 3)``
+    (what is scored and recorded), per-robot dropped commands."""
 
     times: np.ndarray
     poses: np.ndarray
@@ -46,6 +48,8 @@ class RunResult:
     mode: str
     dropped: np.ndarray
     wall_time: float
+    odom_times: np.ndarray = None
+    odom_poses: np.ndarray = None
 
     def control_points(self, d: float) -> np.ndarray:
         return control_point(self.poses.reshape(-1, 3), d).reshape(self.poses.shape[0], -1, 2)
@@ -88,9 +92,11 @@ def node_parameters(scenario: Scenario, mode: str):
 
 def run_in_process(scenario: Scenario, mode: str | None = None, domain: int | None = None,
                    executor: str | None = None, progress: Callable | None = None,
-                   timeout: float | None = None, on_nodes: Callable | None = None) -> RunResult:
+                   timeout: float | None = None, on_nodes: Callable | None = None,
+                   log_level: str = "warn") -> RunResult:
     """Run ``scenario`` with all nodes in this process.  ``on_nodes(sim, agents, context,
-    executor)`` is called once the nodes exist (the recorder and tests hook in there)."""
+    executor)`` is called once the nodes exist (the recorder and tests hook in there).
+    ``log_level`` (debug, info, warn, error) applies to every node's logger."""
     import rclpy
     from rclpy.context import Context
 
@@ -104,6 +110,11 @@ def run_in_process(scenario: Scenario, mode: str | None = None, domain: int | No
     nodes = []
     t0 = time.monotonic()
     try:
+        from rclpy.logging import LoggingSeverity, set_logger_level
+
+        level = getattr(LoggingSeverity, log_level.upper())
+        for logger in ["simulator"] + [f"{name}.agent" for name in scenario.names]:
+            set_logger_level(logger, level)
         sim_params, agent_params = node_parameters(scenario, mode)
         sim = SimulatorNode(context=ctx, parameter_overrides=sim_params)
         nodes.append(sim)
@@ -131,8 +142,9 @@ def run_in_process(scenario: Scenario, mode: str | None = None, domain: int | No
         if not sim.done:
             raise KeyboardInterrupt
         times, poses = sim.trajectory()
+        odom_times, odom_poses = sim.odometry()
         return RunResult(times, poses, tuple(scenario.names), mode, sim.dropped.copy(),
-                         time.monotonic() - t0)
+                         time.monotonic() - t0, odom_times, odom_poses)
     finally:
         for node in nodes:
             node.destroy_node()
@@ -158,12 +170,13 @@ def executable(name: str) -> list[str]:
 
 
 def _stop(procs: list[subprocess.Popen], grace: float = 20.0) -> list[int]:
-    """SIGINT every still-running process group, wait, SIGKILL what is left; returns the
-    pids that had to be killed."""
+    """SIGTERM every still-running process group (a node shuts down cleanly on it, and a
+    process still starting Python just ends), wait, SIGKILL what is left; returns the pids
+    that had to be killed."""
     for p in procs:
         if p.poll() is None:
             try:
-                os.killpg(p.pid, signal.SIGINT)
+                os.killpg(p.pid, signal.SIGTERM)
             except ProcessLookupError:
                 pass
     deadline = time.monotonic() + grace
@@ -184,7 +197,8 @@ def _stop(procs: list[subprocess.Popen], grace: float = 20.0) -> list[int]:
 def run_processes(scenario: Scenario, mode: str | None = None, domain: int | None = None,
                   executor: str | None = None, progress: Callable | None = None,
                   timeout: float | None = None, log=None,
-                  on_start: Callable[[list[int]], None] | None = None) -> RunResult:
+                  on_start: Callable[[list[int]], None] | None = None,
+                  log_level: str = "warn") -> RunResult:
     """Run ``scenario`` with every node as its own OS process (needs ``scenario.path``).
     ``on_start(pids)`` gets the node processes' pids once they are all started."""
     if not scenario.path:
@@ -197,8 +211,10 @@ def run_processes(scenario: Scenario, mode: str | None = None, domain: int | Non
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     if executor:
         env["FORMATION_ROS_EXECUTOR"] = executor
-    params = ["--ros-args", "--params-file", str(Path(scenario.path).resolve()), "-p", f"mode:={mode}"]
-    out = log if log is not None else subprocess.DEVNULL
+    params = ["--ros-args", "--log-level", log_level, "--params-file", str(Path(scenario.path).resolve()),
+              "-p", f"mode:={mode}"]
+    # the nodes' log lines (stderr) go to this process's stderr; their stdout is not ours
+    out, err = (log, log) if log is not None else (subprocess.DEVNULL, None)
     procs: list[subprocess.Popen] = []
     names = ["simulator"] + list(scenario.names)
     t0 = time.monotonic()
@@ -216,10 +232,10 @@ def run_processes(scenario: Scenario, mode: str | None = None, domain: int | Non
         for name in scenario.names:
             cmd = executable("agent") + params + [
                 "-r", f"__ns:=/{name}", "-p", f"use_sim_time:={'true' if mode == 'lockstep' else 'false'}"]
-            procs.append(subprocess.Popen(cmd, env=env, stdout=out, stderr=out, stdin=subprocess.DEVNULL,
+            procs.append(subprocess.Popen(cmd, env=env, stdout=out, stderr=err, stdin=subprocess.DEVNULL,
                                           start_new_session=True))
         sim_cmd = executable("simulator") + params + ["-p", f"trajectory_file:={traj}"]
-        sim = subprocess.Popen(sim_cmd, env=env, stdout=out, stderr=out, stdin=subprocess.DEVNULL,
+        sim = subprocess.Popen(sim_cmd, env=env, stdout=out, stderr=err, stdin=subprocess.DEVNULL,
                                start_new_session=True)
         procs.insert(0, sim)
         if on_start is not None:
@@ -240,7 +256,7 @@ def run_processes(scenario: Scenario, mode: str | None = None, domain: int | Non
             progress(1, 1)
         data = np.load(traj)
         return RunResult(data["times"], data["poses"], tuple(scenario.names), mode, data["dropped"],
-                         time.monotonic() - t0)
+                         time.monotonic() - t0, data["odom_times"], data["odom_poses"])
     finally:
         killed = _stop(procs)
         if old_term is not None:

@@ -37,6 +37,7 @@ __all__ = [
     "Key",
     "SHARED_KEYS",
     "SIMULATOR_KEYS",
+    "RECORDER_KEYS",
     "Robot",
     "Scenario",
     "load_scenario",
@@ -51,6 +52,7 @@ __all__ = [
 
 SHARED = "/**"
 SIMULATOR = "simulator"
+RECORDER = "recorder"
 NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 MODES = ("lockstep", "realtime")
 
@@ -88,6 +90,22 @@ def _mode(x):
     return None if x in MODES else f"must be one of {', '.join(MODES)}"
 
 
+def _domain_id(x):
+    return None if x == -1 or 0 <= x <= 232 else "must be -1 or a ROS domain id from 0 to 232"
+
+
+def _compression(x):
+    return None if x in ("zstd", "lz4", "none") else "must be zstd, lz4 or none"
+
+
+def _regex(x):
+    try:
+        re.compile(x)
+    except re.error as err:
+        return f"is not a valid regular expression ({err})"
+    return None
+
+
 def _nonzero(x):
     return None if x != 0 else "must be nonzero (the control point must be off the wheel axis)"
 
@@ -117,7 +135,7 @@ SHARED_KEYS: dict[str, Key] = {
     "robots": Key("string_list", None, None, "", "names of the robots (one agent and namespace each)",
                   "unique ROS names, at least one"),
     "duration": Key("float", None, _positive, "s", "length of a run", "> 0"),
-    "domain_id": Key("int", -1, None, "", "ROS domain of `formation-ros run`; -1: ROS_DOMAIN_ID or 0",
+    "domain_id": Key("int", -1, _domain_id, "", "ROS domain of `formation-ros run`; -1: ROS_DOMAIN_ID or 0",
                      "-1 or 0 to 232"),
     "claims.min_clearance": Key("float", 0.0, _nonnegative, "m",
                                 "clearance to every obstacle circle a run must keep (paper: 0.20)", ">= 0"),
@@ -140,6 +158,22 @@ SIMULATOR_KEYS: dict[str, Key] = {
                            "a writable path or empty"),
     "initial_poses.<robot>": Key("pose", None, None, "m, m, rad",
                                  "start pose [x, y, theta] of each robot in robots", "finite"),
+}
+
+RECORDER_KEYS: dict[str, Key] = {
+    "output": Key("string", "formation.mcap", None, "", "the MCAP file to write", "a writable path"),
+    "topics": Key("string_list", [], None, "",
+                  "topics to record instead of the scenario's (types from the ROS graph)", "topic names"),
+    "topic_pattern": Key("string", "", _regex, "",
+                         "record every topic whose name matches this regular expression", "a Python regex"),
+    "scenario_file": Key("string", "", None, "",
+                         "scenario file stored inside the recording (the run's own by default)", "a path"),
+    "chunk_size": Key("int", 1048576, lambda x: None if x > 0 else "must be > 0", "bytes",
+                      "uncompressed size at which a chunk is closed", "> 0"),
+    "flush_period": Key("float", 1.0, _positive, "s",
+                        "the open chunk is closed and written at least this often (what a SIGKILL can lose)",
+                        "> 0"),
+    "compression": Key("string", "zstd", _compression, "", "chunk compression", "zstd, lz4 or none"),
 }
 
 LAW_KEYS = (
@@ -188,8 +222,9 @@ def check_value(name: str, key: Key, value: Any) -> Any:
     if kind == "int":
         if isinstance(value, bool) or not isinstance(value, int):
             raise ScenarioError(name, f"must be an integer (got {value!r})")
-        if value != -1 and key.check is None and not 0 <= value <= 232:
-            raise ScenarioError(name, f"must be -1 or a ROS domain id from 0 to 232 (got {value})")
+        reason = key.check(value) if key.check else None
+        if reason:
+            raise ScenarioError(name, f"{reason} (got {value})")
         return value
     if kind in ("float_list", "point", "pose"):
         if not isinstance(value, (list, tuple)):
@@ -297,6 +332,7 @@ class Scenario:
     radius_tolerance: float
     shared: Mapping[str, Any]
     simulator: Mapping[str, Any]
+    recorder: Mapping[str, Any] = None
     text: str = ""
     path: str = ""
 
@@ -326,8 +362,8 @@ def parse_scenario(doc: Any, text: str = "", path: str = "") -> Scenario:
         raise ScenarioError("(file)", "must be a ROS 2 parameters file: a mapping of node names")
     sections: dict[str, dict[str, Any]] = {}
     for node, body in doc.items():
-        if node not in (SHARED, SIMULATOR):
-            raise ScenarioError(str(node), f"unknown section (expected '{SHARED}' or '{SIMULATOR}')")
+        if node not in (SHARED, SIMULATOR, RECORDER):
+            raise ScenarioError(str(node), f"unknown section (expected '{SHARED}', '{SIMULATOR}' or '{RECORDER}')")
         if not isinstance(body, Mapping) or set(body) != {"ros__parameters"} \
                 or not isinstance(body["ros__parameters"], Mapping):
             raise ScenarioError(str(node), "must hold exactly one mapping 'ros__parameters:'")
@@ -356,6 +392,7 @@ def parse_scenario(doc: Any, text: str = "", path: str = "") -> Scenario:
         return None
 
     sim = _read_section(sections.get(SIMULATOR, {}), SIMULATOR_KEYS, SIMULATOR, extra=pose_of)
+    recorder = _read_section(sections.get(RECORDER, {}), RECORDER_KEYS, RECORDER)
     substeps_of(sim["simulation_rate"], shared["control_rate"])
 
     robots = []
@@ -379,7 +416,7 @@ def parse_scenario(doc: Any, text: str = "", path: str = "") -> Scenario:
         odom_timeout=shared["odom_timeout"], cmd_timeout=sim["cmd_timeout"],
         mode=shared["mode"], domain_id=shared["domain_id"],
         min_clearance=shared["claims.min_clearance"], radius_tolerance=shared["claims.radius_tolerance"],
-        shared=shared, simulator=sim, text=text, path=path,
+        shared=shared, simulator=sim, recorder=recorder, text=text, path=path,
     )
 
 

@@ -111,6 +111,8 @@ class SimulatorNode(Node):
         self._created = time.monotonic()
         self._last_tick = None
         self._last_odom_t = -math.inf
+        self._odom_stamps: list[int] = []  # ns, one per odometry publication to every robot
+        self._odom_poses: list[np.ndarray] = []
 
         self.odom_pubs = [self.create_publisher(Odometry, f"/{r}/odom", QOS) for r in names]
         self._odom_msgs = []
@@ -247,6 +249,11 @@ class SimulatorNode(Node):
 
     def _publish_odom(self, which) -> None:
         stamp = self._stamp()
+        if len(which) == self.n:  # the odometry stream, as any subscriber sees it (not resends)
+            ns = stamp.sec * 1_000_000_000 + stamp.nanosec
+            if not self._odom_stamps or ns != self._odom_stamps[-1]:
+                self._odom_stamps.append(ns)
+                self._odom_poses.append(self.poses.copy())
         for i in which:
             x, y, th = self.poses[i].tolist()
             msg = self._odom_msgs[i]  # reused: publish() serialises at once
@@ -268,14 +275,23 @@ class SimulatorNode(Node):
             times = np.array(self._times)
         return times, poses
 
+    def odometry(self) -> tuple[np.ndarray, np.ndarray]:
+        """The published odometry stream: ``times (K,)`` s from the first stamp, ``poses (K, n, 3)``.
+
+        This is what a recording of the run holds, so it is what runs are scored on."""
+        stamps = np.array(self._odom_stamps, dtype=np.int64)
+        times = (stamps - stamps[0]) * 1e-9 if len(stamps) else np.zeros(0)
+        return times, np.array(self._odom_poses).reshape(-1, self.n, 3)
+
     def _finish(self) -> None:
         self.done = True
         self.wall_finished = time.monotonic()
         times, poses = self.trajectory()
         self.get_logger().info(f"run finished: {self.t:.3f} s simulated, {len(times)} samples")
         if self.trajectory_file:
+            odom_times, odom_poses = self.odometry()
             np.savez(self.trajectory_file, times=times, poses=poses, names=np.array(self.names),
-                     dropped=self.dropped)
+                     dropped=self.dropped, odom_times=odom_times, odom_poses=odom_poses)
 
     def drop_summary(self) -> str:
         return ", ".join(f"{r}: {c}" for r, c in zip(self.names, self.dropped) if c)

@@ -1,0 +1,54 @@
+"""Console entry points of the node executables (``ros2 run formation_ros <exe>``).
+
+Kept free of heavy imports, so that a Ctrl-C or SIGTERM arriving while rclpy is still
+being imported ends the process quietly (exit code 0) instead of with a traceback.
+"""
+from __future__ import annotations
+
+import importlib
+import signal
+import sys
+
+__all__ = ["agent", "simulator", "recorder", "replay"]
+
+
+_interrupted = []
+
+
+def _on_signal(signum, frame):
+    _interrupted.append(signum)
+    raise KeyboardInterrupt
+
+
+def _run(module: str) -> int:
+    previous = {sig: signal.signal(sig, _on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        main = importlib.import_module(f"formation_ros.{module}").main
+    except BaseException:
+        if _interrupted:  # stopped while starting: nothing to clean up
+            return 0
+        raise
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    return main()
+
+
+def agent() -> int:
+    return _run("agent_node")
+
+
+def simulator() -> int:
+    return _run("simulator_node")
+
+
+def recorder() -> int:
+    return _run("recorder_node")
+
+
+def replay() -> int:
+    return _run("replay")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(globals()[sys.argv.pop(1)]())

@@ -1,0 +1,269 @@
+"""A run as one picture: the paper's Figs. 3, 4 and 5 side by side.  numpy only, no ROS.
+
+matplotlib is imported inside :func:`plot_run`, so ``import formation_ros.plot`` works
+without it.  The figure is drawn with :class:`matplotlib.figure.Figure` and the Agg
+canvas directly: no pyplot, no global backend change, safe inside any caller.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .law import LawParams
+
+__all__ = ["plot_run", "obstacle_clearance", "target_distance"]
+
+#: Panel titles, in order (the tests look them up).
+TITLES = (
+    "Trajectories (paper Fig. 3)",
+    "Distance to the obstacle (paper Fig. 4)",
+    "Distance to the target (paper Fig. 5)",
+)
+
+
+def obstacle_clearance(control_points: np.ndarray, law: LawParams) -> np.ndarray:
+    """``min_j (|q - O_j| - r_j)`` (m) for control points ``(..., 2)``: shape ``(...)``.
+
+    Negative inside an obstacle circle; ``+inf`` when the law has no obstacle.
+    """
+    q = np.asarray(control_points, dtype=float)
+    if law.obstacle_radii.size == 0:
+        return np.full(q.shape[:-1], np.inf)
+    diff = q[..., None, :] - law.obstacle_centers  # (..., m, 2)
+    return np.min(np.linalg.norm(diff, axis=-1) - law.obstacle_radii, axis=-1)
+
+
+def target_distance(control_points: np.ndarray, law: LawParams) -> np.ndarray:
+    """``|q - C|`` (m) for control points ``(..., 2)``: shape ``(...)``."""
+    return np.linalg.norm(np.asarray(control_points, dtype=float) - law.target, axis=-1)
+
+
+def _metres(x: float) -> str:
+    """``0.2 -> '0.20 m'``, ``0.005 -> '0.005 m'``: two decimals unless that loses the value."""
+    s = f"{x:.2f}"
+    return f"{s} m" if abs(float(s) - x) <= 1e-12 else f"{x:.3g} m"
+
+
+def _colours(n: int):
+    from matplotlib import colormaps
+
+    if n <= 10:
+        cmap = colormaps["tab10"]
+        return [cmap(i) for i in range(n)]
+    cmap = colormaps["viridis"]
+    return [cmap(i / max(n - 1, 1)) for i in range(n)]
+
+
+def _check(times, control_points, names, start_points):
+    times = np.asarray(times, dtype=float)
+    q = np.asarray(control_points, dtype=float)
+    names = [str(x) for x in names]
+    if times.ndim != 1 or times.size == 0:
+        raise ValueError(f"times: expected a non-empty 1-D array (T,) in s, got shape {times.shape}")
+    n = len(names)
+    if n == 0:
+        raise ValueError("names: expected at least one robot name, got none")
+    if q.shape != (times.size, n, 2):
+        raise ValueError(
+            "control_points: expected shape (T, n, 2) with T = len(times) and n = len(names), "
+            f"got {q.shape} with T = {times.size}, n = {n}")
+    if not (np.all(np.isfinite(times)) and np.all(np.isfinite(q))):
+        raise ValueError("times, control_points: must be finite (no NaN or inf)")
+    if start_points is None:
+        start = q[0]
+    else:
+        start = np.asarray(start_points, dtype=float)
+        if start.shape != (n, 2):
+            raise ValueError(
+                f"start_points: expected shape (n, 2) with n = len(names) = {n}, got {start.shape}")
+    return times, q, names, start
+
+
+def _time_legend(ax, names) -> None:
+    """Legend of a time panel: the robots (left out past 8 of them: panel (a) names them
+    in the same colours) and the reference lines."""
+    handles, labels = ax.get_legend_handles_labels()
+    if len(names) > 8:
+        keep = [k for k, lab in enumerate(labels) if lab not in set(names)]
+        handles, labels = [handles[k] for k in keep], [labels[k] for k in keep]
+    ax.legend(handles, labels, loc="upper right", fontsize=8, framealpha=0.9)
+
+
+def _corner_load(ax, pts: np.ndarray, w: float, h: float) -> dict[str, int]:
+    """How many of ``pts`` (data coords) fall in each ``w x h`` corner box (axes fractions)."""
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    fx = (pts[:, 0] - x0) / (x1 - x0)
+    fy = (pts[:, 1] - y0) / (y1 - y0)
+    left, right, low, up = fx < w, fx > 1 - w, fy < h, fy > 1 - h
+    return {"lower left": int(np.sum(left & low)), "lower right": int(np.sum(right & low)),
+            "upper left": int(np.sum(left & up)), "upper right": int(np.sum(right & up))}
+
+
+def _finish_plane(fig, ax, q, start, C, l, colours) -> None:
+    """Panel (a)'s legend and, when the target circle is tiny, a zoom on it, in the emptiest
+    corners of the final (laid out, equal-aspect) panel."""
+    from matplotlib.patches import Circle
+
+    fig.canvas.draw()  # apply the layout and the equal aspect: the final data limits
+    pts = np.concatenate([q.reshape(-1, 2), start])
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    zoom = max(x1 - x0, y1 - y0) > 25 * l
+    n = q.shape[1]
+    ncol = 2 if n > 4 else 1
+    # a legend of n + 5 entries; the zoom takes about 0.3 x 0.3 of the panel
+    corners = _corner_load(ax, pts, 0.42 if ncol == 2 else 0.25, 0.08 + 0.045 * -(-(n + 5) // ncol))
+    order = sorted(corners, key=lambda k: (corners[k], k != "upper left"))
+    legend_at = order[0]
+    ax.legend(loc=legend_at, fontsize=8, ncol=ncol, framealpha=0.9)
+    if not zoom:
+        return
+    size = 0.21  # of the panel, plus room for the tick labels outside it
+    inset = _corner_load(ax, pts, size + 0.08, size + 0.08)
+    where = min((k for k in inset if k != legend_at), key=lambda k: (inset[k], k != "lower left"))
+    fx = 0.06 if "left" in where else 0.98 - size
+    fy = 0.05 if "lower" in where else 0.98 - size
+    ins = ax.inset_axes([fx, fy, size, size])
+    for i in range(n):
+        ins.plot(q[:, i, 0], q[:, i, 1], color=colours[i], lw=1.0)
+        ins.plot(*q[-1, i], marker="o", ms=4, color=colours[i], mec="k", mew=0.5, ls="none")
+    ins.add_patch(Circle(C, l, fill=False, edgecolor="k", ls="--", lw=0.8))
+    ins.plot(*C, marker="*", ms=8, color="k", ls="none")
+    r = 2.0 * l
+    ins.set_xlim(C[0] - r, C[0] + r)
+    ins.set_ylim(C[1] - r, C[1] + r)
+    ins.set_aspect("equal")
+    ins.set_xticks([C[0] - l, C[0], C[0] + l])
+    ins.set_yticks([C[1] - l, C[1], C[1] + l])
+    ins.tick_params(labelsize=6.5, pad=1.5, length=2)
+    ins.text(0.04, 0.96, "zoom on C", transform=ins.transAxes, ha="left", va="top",
+             fontsize=6.5, color="0.25")
+    ins.text(0.04, 0.04, "dots: end", transform=ins.transAxes, ha="left", va="bottom",
+             fontsize=6.5, color="0.25")
+    ins.grid(True, alpha=0.3)
+    ins.set_facecolor((1, 1, 1, 0.92))
+
+
+def plot_run(out_path, times, control_points, names, law: LawParams, min_clearance: float = 0.0,
+             title: str = "", start_points=None):
+    """Draw a run as the paper's Figs. 3-5 in one 1x3 figure, save it as PNG, return the Figure.
+
+    Parameters
+    ----------
+    out_path : str or path-like
+        Where the PNG is written (the directory must exist).
+    times : (T,) array
+        Sample times, s.
+    control_points : (T, n, 2) array
+        Control points ``q_i`` of the ``n`` robots at each sample, m.
+    names : sequence of n str
+        Robot names (legend of panel a).
+    law : LawParams
+        Supplies the target ``C`` (m), the circle radius ``l`` (m) and the obstacle
+        circles (centres ``O_j``, radii ``r_j``, m).
+    min_clearance : float
+        The claimed clearance bound, m; drawn as a dashed line in panel (b) if > 0.
+    title : str
+        Figure title (suptitle); empty for none.
+    start_points : (n, 2) array, optional
+        Start markers, m; default ``control_points[0]``.
+
+    Panels: (a) the control-point paths in the plane with the target, the target circle
+    and the obstacles (equal aspect); (b) ``min_j (|q_i - O_j| - r_j)`` vs time;
+    (c) ``|q_i - C|`` vs time with a dashed line at ``l``.  One colour per robot throughout.
+    When the target circle is tiny next to the paths, panel (a) gets a zoom on C (an inset,
+    not one of ``fig.axes``) in its emptiest corner.  The figure is 16 x 5.6 in at 120 dpi,
+    a 1920 x 672 px PNG.
+
+    Raises ``ValueError`` if the shapes disagree and ``RuntimeError`` if matplotlib is missing.
+    """
+    times, q, names, start = _check(times, control_points, names, start_points)
+    try:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+        from matplotlib.patches import Circle
+    except ImportError:
+        raise RuntimeError("plot needs matplotlib: pip install matplotlib") from None
+
+    n = len(names)
+    colours = _colours(n)
+    C = law.target
+    l = float(law.circle_radius)
+    centers, radii = law.obstacle_centers, law.obstacle_radii
+
+    fig = Figure(figsize=(16.0, 5.6), dpi=120, layout="constrained")
+    FigureCanvasAgg(fig)
+    t_span = (times[0], times[-1] if times[-1] > times[0] else times[0] + 1.0)
+    ax_xy, ax_obs, ax_tgt = fig.subplots(1, 3, gridspec_kw={"width_ratios": [1.15, 1.0, 1.0]})
+    if title:
+        fig.suptitle(title, fontsize=13)
+
+    # (a) trajectories in the plane -------------------------------------------------------
+    ax = ax_xy
+    for j, (o, r) in enumerate(zip(centers, radii)):
+        ax.add_patch(Circle(o, r, facecolor="0.85", edgecolor="0.3", hatch="///", lw=1.2, zorder=1,
+                            label="obstacle" if j == 0 else None))
+        ax.annotate(f"O{j}  (r = {_metres(r)})" if len(radii) > 1 else f"obstacle (r = {_metres(r)})",
+                    xy=(o[0], o[1] + r), xytext=(0, 6), textcoords="offset points",
+                    ha="center", va="bottom", fontsize=8.5, color="0.2", zorder=5)
+    ax.add_patch(Circle(C, l, fill=False, edgecolor="k", ls="--", lw=1.0, zorder=4,
+                        label=f"circle l = {_metres(l)}"))
+    for i in range(n):
+        ax.plot(q[:, i, 0], q[:, i, 1], color=colours[i], lw=1.4, label=names[i], zorder=3)
+        ax.plot(*start[i], marker="o", ms=6, mfc="white", mec=colours[i], mew=1.5, ls="none", zorder=4)
+    ax.plot([], [], marker="o", ms=6, mfc="white", mec="0.3", ls="none", label="start")
+    ax.plot(*C, marker="*", ms=13, color="k", mec="white", mew=0.6, ls="none", zorder=6, label="target C")
+    # equal aspect by widening the data limits (not by shrinking the panel); autoscaling
+    # frames the paths, the start markers, the obstacle and target circles
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.margins(0.05)
+    ax.set_title(TITLES[0])
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.grid(True, alpha=0.35)
+
+    # (b) and (c) first: the layout must be final before panel (a)'s corners are judged
+    # (b) distance to the obstacle ----------------------------------------------------------
+    ax = ax_obs
+    ax.set_title(TITLES[1])
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("distance to obstacle circle [m]")
+    ax.grid(True, alpha=0.35)
+    if radii.size == 0:
+        ax.text(0.5, 0.5, "no obstacle in this scenario", transform=ax.transAxes,
+                ha="center", va="center", fontsize=11, color="0.35")
+        ax.set_xlim(*t_span)
+    else:
+        clear = obstacle_clearance(q, law)  # (T, n)
+        for i in range(n):
+            ax.plot(times, clear[:, i], color=colours[i], lw=1.4, label=names[i])
+        if min_clearance > 0:
+            ax.axhline(min_clearance, color="k", ls="--", lw=1.1,
+                       label=f"claimed bound {_metres(min_clearance)}")
+        k_min, i_min = np.unravel_index(np.argmin(clear), clear.shape)
+        worst = float(clear[k_min, i_min])
+        ax.plot(times[k_min], worst, marker="v", ms=7, color=colours[i_min], mec="k", ls="none",
+                label=f"min {_metres(worst)} ({names[i_min]}, t = {times[k_min]:.2f} s)")
+        lo, hi = min(0.0, worst), max(float(np.max(clear)), min_clearance, 0.0)
+        rng = hi - lo if hi > lo else 1.0
+        ax.set_ylim(lo - 0.03 * rng, hi + 0.05 * rng)
+        ax.set_xlim(*t_span)
+        _time_legend(ax, names)
+
+    # (c) distance to the target ------------------------------------------------------------
+    ax = ax_tgt
+    dist = target_distance(q, law)  # (T, n)
+    for i in range(n):
+        ax.plot(times, dist[:, i], color=colours[i], lw=1.4, label=names[i])
+    ax.axhline(l, color="k", ls="--", lw=1.1, label=f"circle radius l = {_metres(l)}")
+    err = float(np.max(np.abs(dist[-1] - l)))
+    ax.plot([], [], ls="none", label=f"at t = {times[-1]:.1f} s: max | |q - C| - l | = {err:.2g} m")
+    ax.set_ylim(0.0, 1.05 * max(float(np.max(dist)), l))
+    ax.set_xlim(*t_span)
+    ax.set_title(TITLES[2])
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("distance to target [m]")
+    ax.grid(True, alpha=0.35)
+    _time_legend(ax, names)
+
+    _finish_plane(fig, ax_xy, q, start, C, l, colours)
+    fig.savefig(out_path, format="png", dpi=120)
+    return fig

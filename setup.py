@@ -36,6 +36,8 @@ setup(
             # the node executables of `ros2 run formation_ros <exe>`
             "agent = formation_ros.entry:agent",
             "simulator = formation_ros.entry:simulator",
+            "recorder = formation_ros.entry:recorder",
+            "replay = formation_ros.entry:replay",
         ],
     },
 )

@@ -10,6 +10,7 @@ import json
 import sys
 
 from . import __version__
+from .bag import BagError
 from .scenario import ScenarioError, load_scenario
 
 __all__ = ["main", "Progress", "print_report"]
@@ -89,9 +90,11 @@ def _cmd_run(args) -> int:
     try:
         level = "info" if args.verbose else "warn"
         if args.processes:
-            res = run_processes(sc, mode, args.domain, args.executor, progress=prog, log_level=level)
+            res = run_processes(sc, mode, args.domain, args.executor, progress=prog, log_level=level,
+                                bag=args.bag)
         else:
-            res = run_in_process(sc, mode, args.domain, args.executor, progress=prog, log_level=level)
+            res = run_in_process(sc, mode, args.domain, args.executor, progress=prog, log_level=level,
+                                 bag=args.bag)
     except RunError as err:
         print(f"formation-ros: error: {err}", file=sys.stderr)
         return 1
@@ -101,6 +104,83 @@ def _cmd_run(args) -> int:
                  f"{sc.path}: {len(sc.robots)} robots, {res.times[-1]:.2f} s, DDS {mode} ({layout}), "
                  f"{res.wall_time:.1f} s wall" + (f", {dropped} non-finite commands dropped" if dropped else ""))
     return 1 if args.strict and not report.passed else 0
+
+
+def _cmd_report(args) -> int:
+    from .metrics import score_poses
+    from .recorded import load_recorded_run
+
+    run = load_recorded_run(args.bag)
+    report = score_poses(run.times, run.poses, run.names, run.scenario)
+    print_report(report, args.json,
+                 f"{args.bag}: {len(run.names)} robots, {run.times[-1]:.2f} s, recorded {run.mode} "
+                 f"(formation_ros {run.version}), {len(run.bag.messages)} messages"
+                 + ("" if run.bag.complete else ", file not finished (recorder killed?)"))
+    return 1 if args.strict and not report.passed else 0
+
+
+def _cmd_plot(args) -> int:
+    from .plot import plot_run
+    from .recorded import load_recorded_run
+
+    run = load_recorded_run(args.bag)
+    sc = run.scenario
+    d = sc.law.control_point_offset
+    from .law import control_point
+
+    q = control_point(run.poses.reshape(-1, 3), d).reshape(run.poses.shape[0], -1, 2)
+    plot_run(args.output, run.times, q, run.names, sc.law, min_clearance=sc.min_clearance,
+             title=args.title or f"{args.bag}: {len(run.names)} robots, recorded {run.mode}")
+    print(f"plot: wrote {args.output}", file=sys.stderr)
+    return 0
+
+
+def _cmd_replay(args) -> int:
+    import os
+
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.node import Node
+
+    from .bag import read_bag
+    from .replay import Replayer
+
+    bag = read_bag(args.bag)
+    env = os.environ.get("ROS_DOMAIN_ID", "")
+    domain = args.domain if args.domain is not None else (int(env) if env.isdigit() else 0)
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain, args=[])
+    node = None
+    try:
+        node = Node("replay", context=ctx)
+        r = Replayer(node, bag, args.rate, args.topics, args.clock, args.clock_rate)
+        if args.wait > 0:
+            r.wait_for_subscribers(args.wait, ctx.ok)
+        prog = Progress("replay", enabled=not args.quiet)
+        passes = 0
+        while True:
+            prog._next = 0.25
+            if not r.play(ctx.ok, prog) or not args.loop:
+                break
+            passes += 1
+        print(f"replay: published {r.published} messages on {len(r.publishers)} topics"
+              + (f" ({passes + 1} passes)" if args.loop else ""), file=sys.stderr)
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    if not ctx.ok() and args.loop:
+        return 0
+    return 0
+
+
+def _cmd_recover(args) -> int:
+    from .bag import recover
+
+    n, complete = recover(args.bag, args.output)
+    state = "was already complete" if complete else "ended early (an unfinished recording)"
+    print(f"recover: {args.bag} {state}; wrote {n} messages to {args.output}", file=sys.stderr)
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -126,8 +206,38 @@ def build_parser() -> argparse.ArgumentParser:
                    help="rclpy executor (default: events = rclpy.experimental.EventsExecutor)")
     r.add_argument("--duration", type=float, help="override the scenario's duration [s]")
     r.add_argument("-v", "--verbose", action="store_true", help="the nodes' INFO log lines too (default: warnings)")
+    r.add_argument("--bag", metavar="FILE.mcap", help="record the run to this MCAP file (a recorder node)")
     _common_report_options(r)
     r.set_defaults(func=_cmd_run)
+
+    s = sub.add_parser("report", help="score a recorded run (the scenario is read from inside the file)")
+    s.add_argument("bag", help="MCAP file written by the recorder")
+    _common_report_options(s)
+    s.set_defaults(func=_cmd_report)
+
+    s = sub.add_parser("plot", help="draw a recorded run like the paper's Figs. 3-5")
+    s.add_argument("bag", help="MCAP file written by the recorder")
+    s.add_argument("-o", "--output", required=True, metavar="FILE.png", help="PNG file to write")
+    s.add_argument("--title", help="figure title")
+    s.set_defaults(func=_cmd_plot)
+
+    s = sub.add_parser("replay", help="republish a recording onto DDS with its original timing")
+    s.add_argument("bag", help="MCAP file written by the recorder")
+    s.add_argument("--rate", type=float, default=1.0, help="playback speed factor (default 1)")
+    s.add_argument("--loop", action="store_true", help="start again at the end, until Ctrl-C")
+    s.add_argument("--topics", nargs="+", metavar="TOPIC", help="only these topics")
+    s.add_argument("--clock", action="store_true", help="publish /clock from the bag's time")
+    s.add_argument("--clock-rate", type=float, default=100.0, help="/clock rate [Hz] (default 100)")
+    s.add_argument("--wait", type=float, default=2.0, metavar="S",
+                   help="wait up to S seconds for a subscriber on every topic before starting (default 2)")
+    s.add_argument("--domain", type=int, help="ROS domain id (default: ROS_DOMAIN_ID or 0)")
+    s.add_argument("-q", "--quiet", action="store_true", help="no progress display")
+    s.set_defaults(func=_cmd_replay)
+
+    s = sub.add_parser("recover", help="rewrite an unfinished recording (recorder killed) as a finished file")
+    s.add_argument("bag", help="the unfinished MCAP file")
+    s.add_argument("-o", "--output", required=True, help="the finished MCAP file to write")
+    s.set_defaults(func=_cmd_recover)
     return p
 
 
@@ -142,6 +252,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.func(args)
+    except BagError as err:
+        print(f"formation-ros: error: {err}", file=sys.stderr)
+        return 2
     except ScenarioError as err:
         where = getattr(args, "scenario", None)
         prefix = f"{where}: " if where and not str(err).startswith(str(where)) else ""

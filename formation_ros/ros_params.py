@@ -20,6 +20,7 @@ __all__ = ["declare_keys", "read_values", "parameter_value"]
 _TYPES = {
     "float": Parameter.Type.DOUBLE,
     "int": Parameter.Type.INTEGER,
+    "bool": Parameter.Type.BOOL,
     "float_list": Parameter.Type.DOUBLE_ARRAY,
     "point": Parameter.Type.DOUBLE_ARRAY,
     "pose": Parameter.Type.DOUBLE_ARRAY,

@@ -86,17 +86,27 @@ def node_parameters(scenario: Scenario, mode: str):
     sim = dict(shared)
     sim.update({k: conv(v) for k, v in scenario.simulator.items()})
     agent = dict(shared, use_sim_time=(mode == "lockstep"))
-    return ([Parameter(k, value=v) for k, v in sim.items()],
-            [Parameter(k, value=v) for k, v in agent.items()])
+    return to_parameters(sim), to_parameters(agent)
+
+
+def to_parameters(values: dict):
+    """``rclpy.parameter.Parameter`` overrides; empty lists are left out (their type cannot
+    be told from an empty value, and every list key defaults to empty)."""
+    from rclpy.parameter import Parameter
+
+    return [Parameter(k, value=list(v) if isinstance(v, tuple) else v) for k, v in values.items()
+            if not (isinstance(v, (list, tuple)) and len(v) == 0)]
 
 
 def run_in_process(scenario: Scenario, mode: str | None = None, domain: int | None = None,
                    executor: str | None = None, progress: Callable | None = None,
                    timeout: float | None = None, on_nodes: Callable | None = None,
-                   log_level: str = "warn") -> RunResult:
+                   log_level: str = "warn", bag: str | None = None) -> RunResult:
     """Run ``scenario`` with all nodes in this process.  ``on_nodes(sim, agents, context,
-    executor)`` is called once the nodes exist (the recorder and tests hook in there).
-    ``log_level`` (debug, info, warn, error) applies to every node's logger."""
+    executor)`` is called once the nodes exist (tests hook in there).  ``log_level``
+    (debug, info, warn, error) applies to every node's logger.  With ``bag``, a recorder
+    node writes the run to that MCAP file: the run starts once it is ready, and ends once
+    it has every odometry message and command that was sent."""
     import rclpy
     from rclpy.context import Context
 
@@ -116,12 +126,24 @@ def run_in_process(scenario: Scenario, mode: str | None = None, domain: int | No
         for logger in ["simulator"] + [f"{name}.agent" for name in scenario.names]:
             set_logger_level(logger, level)
         sim_params, agent_params = node_parameters(scenario, mode)
+        if bag is not None:  # start once the recorder has matched everything, and it the simulator
+            sim_params += to_parameters({"wait_for_recorder": True, "wait_subscribers": 2})
         sim = SimulatorNode(context=ctx, parameter_overrides=sim_params)
         nodes.append(sim)
         agents = []
         for name in scenario.names:
             agents.append(AgentNode(context=ctx, namespace=f"/{name}", parameter_overrides=agent_params))
             nodes.append(agents[-1])
+        recorder = None
+        if bag is not None:
+            from .recorder_node import RecorderNode
+
+            set_logger_level("recorder", level)
+            rec_params = dict(scenario.recorder or {}, robots=list(scenario.names), mode=mode, output=str(bag))
+            rec_params.pop("scenario_file", None)
+            recorder = RecorderNode(context=ctx, scenario_text=scenario.text, scenario_path=scenario.path,
+                                    parameter_overrides=to_parameters(rec_params))
+            nodes.append(recorder)
         ex = make_executor(executor, ctx)
         for node in nodes:
             ex.add_node(node)
@@ -141,6 +163,8 @@ def run_in_process(scenario: Scenario, mode: str | None = None, domain: int | No
             spin_until(ex, finished, ctx, timeout=0.2)
         if not sim.done:
             raise KeyboardInterrupt
+        if recorder is not None:
+            _drain(ex, ctx, recorder, sim, agents)
         times, poses = sim.trajectory()
         odom_times, odom_poses = sim.odometry()
         return RunResult(times, poses, tuple(scenario.names), mode, sim.dropped.copy(),
@@ -149,6 +173,21 @@ def run_in_process(scenario: Scenario, mode: str | None = None, domain: int | No
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown(context=ctx)
+
+
+def _drain(ex, ctx, recorder, sim, agents, timeout: float = 5.0) -> None:
+    """Spin until the recorder holds every odometry message, command and pose that was sent."""
+    from .ros_main import spin_until
+
+    counts = recorder.writer.counts
+
+    def complete():
+        return (all(counts.get(f"/{r}/odom", 0) >= sim.odom_sent[i] for i, r in enumerate(sim.names))
+                and all(counts.get(f"/{r}/{t}", 0) >= a.commands_sent
+                        for r, a in zip(sim.names, agents) for t in ("cmd_vel", "pose")))
+
+    if not spin_until(ex, complete, ctx, timeout=timeout):
+        print(f"formation-ros: warning: the recorder missed messages within {timeout:g} s", file=sys.stderr)
 
 
 # -- one process per node ---------------------------------------------------------------
@@ -198,7 +237,7 @@ def run_processes(scenario: Scenario, mode: str | None = None, domain: int | Non
                   executor: str | None = None, progress: Callable | None = None,
                   timeout: float | None = None, log=None,
                   on_start: Callable[[list[int]], None] | None = None,
-                  log_level: str = "warn") -> RunResult:
+                  log_level: str = "warn", bag: str | None = None) -> RunResult:
     """Run ``scenario`` with every node as its own OS process (needs ``scenario.path``).
     ``on_start(pids)`` gets the node processes' pids once they are all started."""
     if not scenario.path:
@@ -228,18 +267,26 @@ def run_processes(scenario: Scenario, mode: str | None = None, domain: int | Non
             signal.signal(signal.SIGTERM, on_term)
         except ValueError:  # not the main thread
             old_term = None
+    recorder = None
     try:
+        if bag is not None:  # first, so that the simulator can wait for it (wait_subscribers)
+            rec_cmd = executable("recorder") + params + [
+                "-p", f"output:={Path(bag).resolve()}", "-p", f"scenario_file:={Path(scenario.path).resolve()}"]
+            recorder = subprocess.Popen(rec_cmd, env=env, stdout=out, stderr=err, stdin=subprocess.DEVNULL,
+                                        start_new_session=True)
         for name in scenario.names:
             cmd = executable("agent") + params + [
                 "-r", f"__ns:=/{name}", "-p", f"use_sim_time:={'true' if mode == 'lockstep' else 'false'}"]
             procs.append(subprocess.Popen(cmd, env=env, stdout=out, stderr=err, stdin=subprocess.DEVNULL,
                                           start_new_session=True))
         sim_cmd = executable("simulator") + params + ["-p", f"trajectory_file:={traj}"]
+        if recorder is not None:
+            sim_cmd += ["-p", "wait_subscribers:=2", "-p", "wait_for_recorder:=true"]
         sim = subprocess.Popen(sim_cmd, env=env, stdout=out, stderr=err, stdin=subprocess.DEVNULL,
                                start_new_session=True)
         procs.insert(0, sim)
         if on_start is not None:
-            on_start([p.pid for p in procs])
+            on_start([p.pid for p in procs] + ([recorder.pid] if recorder else []))
         deadline = t0 + (timeout or _deadline(scenario, mode))
         while sim.poll() is None:
             if time.monotonic() > deadline:
@@ -247,6 +294,8 @@ def run_processes(scenario: Scenario, mode: str | None = None, domain: int | Non
             for name, p in zip(names[1:], procs[1:]):
                 if p.poll() is not None:
                     raise RunError(f"the agent process of {name} exited early (code {p.returncode})")
+            if recorder is not None and recorder.poll() is not None:
+                raise RunError(f"the recorder process exited early (code {recorder.returncode})")
             if progress is not None and mode == "realtime":
                 progress(time.monotonic() - t0, scenario.duration, f"{time.monotonic() - t0:5.1f} s wall")
             time.sleep(0.1)
@@ -259,6 +308,8 @@ def run_processes(scenario: Scenario, mode: str | None = None, domain: int | Non
                          time.monotonic() - t0, data["odom_times"], data["odom_poses"])
     finally:
         killed = _stop(procs)
+        if recorder is not None:  # last: it gets every message the others sent
+            killed += _stop([recorder])
         if old_term is not None:
             signal.signal(signal.SIGTERM, old_term)
         shutil.rmtree(tmp, ignore_errors=True)

@@ -70,7 +70,7 @@ class ScenarioError(ValueError):
 class Key:
     """One parameter: its type, default (``None`` = required), check, unit and meaning."""
 
-    kind: str  # "float", "int", "float_list", "point", "pose", "string_list", "string"
+    kind: str  # "float", "int", "bool", "float_list", "point", "pose", "string_list", "string"
     default: Any
     check: Callable[[Any], str | None] | None
     unit: str
@@ -153,6 +153,12 @@ SIMULATOR_KEYS: dict[str, Key] = {
     "step_timeout": Key("float", 5.0, _positive, "s",
                         "lockstep: wall time to wait for an agent's command before the step "
                         "proceeds with that robot stopped", "> 0"),
+    "wait_subscribers": Key("int", 1, lambda x: None if x >= 1 else "must be >= 1", "",
+                            "subscriptions each robot's odom must have before the run starts "
+                            "(2 with a recorder)", ">= 1"),
+    "wait_for_recorder": Key("bool", False, None, "",
+                             "hold the start until a recorder announces on /recorder/ready that it "
+                             "has matched every topic", "true or false"),
     "trajectory_file": Key("string", "", None, "",
                            "if set, the simulator writes the run's times and poses there (.npz) when it ends",
                            "a writable path or empty"),
@@ -219,6 +225,10 @@ def check_value(name: str, key: Key, value: Any) -> Any:
 
     if kind == "float":
         return number(value, name)
+    if kind == "bool":
+        if not isinstance(value, bool):
+            raise ScenarioError(name, f"must be true or false (got {value!r})")
+        return value
     if kind == "int":
         if isinstance(value, bool) or not isinstance(value, int):
             raise ScenarioError(name, f"must be an integer (got {value!r})")
@@ -410,6 +420,10 @@ def parse_scenario(doc: Any, text: str = "", path: str = "") -> Scenario:
                     f"simulator.initial_poses.{r.name}",
                     f"control point starts inside obstacle {j} ({dist:.6g} m from its centre, radius {rad:g} m)")
 
+    if not text:  # a scenario built in memory still travels inside recordings as YAML
+        import yaml
+
+        text = yaml.safe_dump(doc, sort_keys=False)
     return Scenario(
         law=law, robots=tuple(robots), control_rate=shared["control_rate"],
         simulation_rate=sim["simulation_rate"], duration=shared["duration"],

@@ -31,6 +31,7 @@ import numpy as np
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock
 
@@ -50,6 +51,8 @@ SIM_KEYS = {
 #: Wall time (s) after which a step's odometry is sent again to the agents that have
 #: not answered (they answer each stamp once), in case it went out before they matched.
 RESEND_AFTER = 0.5
+#: /recorder/ready: latched, so a simulator that starts later still gets it.
+READY_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 class SimulatorNode(Node):
@@ -92,10 +95,17 @@ class SimulatorNode(Node):
         self.odom_period = 1.0 / v["odom_rate"]
         self.step_timeout = v["step_timeout"]
         self.trajectory_file = v["trajectory_file"]
+        self.wait_subscribers = v["wait_subscribers"]
+        self.hold = v["wait_for_recorder"]  # until /recorder/ready arrives
+        if self.hold:
+            from std_msgs.msg import String
+
+            self.create_subscription(String, "/recorder/ready", self._on_recorder_ready, READY_QOS)
 
         self.cmd = np.zeros((self.n, 2))
         self.cmd_rx = np.full(self.n, -math.inf)  # monotonic time of each robot's last command
         self.dropped = np.zeros(self.n, dtype=int)
+        self.odom_sent = [0] * self.n  # odometry messages published per robot
         self.step = 0
         self.t = 0.0
         self.done = False
@@ -160,25 +170,41 @@ class SimulatorNode(Node):
                 self._advance()
 
     # -- lock-step ---------------------------------------------------------------------
+    def _on_recorder_ready(self, msg) -> None:
+        if self.hold:
+            self.hold = False
+            self.get_logger().info(f"recorder ready: {msg.data}")
+
     def peers_ready(self) -> list[str]:
-        """Robots whose agent is not yet matched on both odom and cmd_vel."""
+        """Robots whose agent (and recorder, see ``wait_subscribers``) is not yet matched
+        on odom and cmd_vel."""
         return [r for r, pub, sub in zip(self.names, self.odom_pubs, self.cmd_subs)
-                if pub.get_subscription_count() < 1 or sub.get_publisher_count() < 1]
+                if pub.get_subscription_count() < self.wait_subscribers or sub.get_publisher_count() < 1]
+
+    def _try_start(self, now: float) -> bool:
+        """Start once every agent is matched (or ``step_timeout`` has passed, with a
+        warning) and nothing holds the start (``hold``: a recorder getting ready)."""
+        if self.started:
+            return True
+        missing = self.peers_ready()
+        if (missing or self.hold) and now - self._created < self.step_timeout:
+            return False
+        if missing:
+            self.get_logger().warning(
+                f"starting without agents for {', '.join(missing)} (not matched in {self.step_timeout:g} s)")
+        if self.hold:
+            self.get_logger().warning(f"starting without the recorder (not ready in {self.step_timeout:g} s)")
+            self.hold = False
+        self.started, self.wall_started = True, now
+        return True
 
     def _lockstep_watchdog(self) -> None:
         if self.done:
             return
         now = time.monotonic()
         if not self.started:
-            missing = self.peers_ready()
-            if missing and now - self._created < self.step_timeout:
-                return
-            if missing:
-                self.get_logger().warning(
-                    f"starting without agents for {', '.join(missing)} (not matched in {self.step_timeout:g} s)")
-            self.started = True
-            self.wall_started = now
-            self._publish_step()
+            if self._try_start(now):
+                self._publish_step()
             return
         waiting = [j for j in range(self.n) if not self._answered[j] and j not in self._absent]
         if not waiting:
@@ -225,10 +251,10 @@ class SimulatorNode(Node):
         if self.done:
             return
         now = time.monotonic()
+        if not self._try_start(now):
+            return
         dt = self.dt if self._last_tick is None else min(now - self._last_tick, self.cmd_timeout)
         self._last_tick = now
-        if not self.started:
-            self.started, self.wall_started = True, now
         stale = now - self.cmd_rx > self.cmd_timeout
         self.cmd[stale] = 0.0
         self.poses = integrate_arc(self.poses, self.cmd[:, 0], self.cmd[:, 1], dt)
@@ -255,6 +281,7 @@ class SimulatorNode(Node):
                 self._odom_stamps.append(ns)
                 self._odom_poses.append(self.poses.copy())
         for i in which:
+            self.odom_sent[i] += 1
             x, y, th = self.poses[i].tolist()
             msg = self._odom_msgs[i]  # reused: publish() serialises at once
             msg.header.stamp = stamp
@@ -302,11 +329,24 @@ class SimulatorNode(Node):
         return super().destroy_node()
 
 
+def _done_and_delivered(node: SimulatorNode) -> bool:
+    """The run is over and its last messages were acknowledged by every subscriber
+    (or 2 s passed): then the process may exit without losing them."""
+    if not node.done:
+        return False
+    from rclpy.duration import Duration
+
+    pubs = list(node.odom_pubs) + ([node.clock_pub] if node.mode == "lockstep" else [])
+    for pub in pubs:
+        pub.wait_for_all_acked(Duration(seconds=2.0))
+    return True
+
+
 def main(args=None) -> int:
     """Entry point of ``ros2 run formation_ros simulator``; exits when the run ends."""
     from .ros_main import run_node
 
-    return run_node(SimulatorNode, args, until=lambda node: node.done)
+    return run_node(SimulatorNode, args, until=_done_and_delivered)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -194,13 +194,14 @@ def test_simulator_stops_a_robot_whose_command_is_stale(ros_context):
         cmd_timeout=0.2))
     from rclpy.node import Node
 
-    probe = Node("probe", context=ctx)
+    probe = Node("probe", context=ctx)  # in the agent's place: cmd_vel out, odom in
     pub = probe.create_publisher(Twist, "/r/cmd_vel", QOS)
+    probe.create_subscription(Odometry, "/r/odom", lambda m: None, QOS)
     ex = make_executor("events", ctx)
     ex.add_node(sim)
     ex.add_node(probe)
     try:
-        wait_for(ex, lambda: pub.get_subscription_count() >= 1, what="discovery")
+        wait_for(ex, lambda: pub.get_subscription_count() >= 1 and sim.started, what="discovery and start")
         cmd = Twist()
         cmd.linear.x = 1.0
         pub.publish(cmd)

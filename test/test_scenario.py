@@ -172,8 +172,8 @@ def test_cli_missing_file_and_broken_yaml(tmp_path):
 
 
 def test_readme_documents_every_scenario_key(root):
-    from formation_ros.scenario import SHARED_KEYS, SIMULATOR_KEYS
+    from formation_ros.scenario import RECORDER_KEYS, SHARED_KEYS, SIMULATOR_KEYS
 
     readme = (root / "README.md").read_text()
-    for key in list(SHARED_KEYS) + list(SIMULATOR_KEYS):
+    for key in list(SHARED_KEYS) + list(SIMULATOR_KEYS) + list(RECORDER_KEYS):
         assert f"| `{key}` |" in readme, key

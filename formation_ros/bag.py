@@ -1,0 +1,348 @@
+"""MCAP files as rosbag2 writes them: profile ``ros2``, ``ros2msg`` schemas, ``cdr`` messages.
+
+No rclpy here: message definitions come from the ``.msg`` files installed under
+``<prefix>/share/<package>/msg`` (every ament prefix, then this interpreter's prefix),
+messages stay the serialized CDR bytes they arrived as.
+
+What a file holds (see the README, "What is inside the file"):
+
+- one schema per message type, encoding ``ros2msg``: the type's ``.msg`` text, then each
+  dependency preceded by a line of 80 ``=`` and ``MSG: pkg/msg/Type`` (rosbag2's form);
+- one channel per topic, message encoding ``cdr``, metadata ``offered_qos_profiles``
+  (rosbag2's YAML list) and ``topic_type``;
+- messages: log time = receive time, publish time = the message's header stamp where
+  its first field is a ``std_msgs/Header`` or a ``builtin_interfaces/Time``, else the
+  receive time (ns);
+- an attachment ``scenario.yaml`` (the scenario file of the run) and a metadata record
+  ``formation_ros`` (package version, scenario path, mode, ...);
+- zstd-compressed chunks, the summary and indexes once the file is finished.
+"""
+from __future__ import annotations
+
+import os
+import re
+import struct
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import BinaryIO, Iterator
+
+__all__ = [
+    "BagError", "message_definition", "publish_time_of", "stamp_field_first",
+    "BagWriter", "BagMessage", "BagContents", "read_bag", "recover", "qos_yaml",
+]
+
+SEPARATOR = "=" * 80
+PRIMITIVES = {
+    "bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16",
+    "int32", "uint32", "int64", "uint64", "string", "wstring",
+}
+SCENARIO_ATTACHMENT = "scenario.yaml"
+METADATA_NAME = "formation_ros"
+
+
+class BagError(ValueError):
+    """A bag that cannot be read or written: one line naming the file and the reason."""
+
+
+def _share_dirs() -> list[Path]:
+    dirs = [Path(p) / "share" for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    dirs.append(Path(sys.prefix) / "share")
+    return dirs
+
+
+def _msg_file(type_name: str) -> Path:
+    pkg, kind, name = _split(type_name)
+    for share in _share_dirs():
+        p = share / pkg / kind / f"{name}.msg"
+        if p.is_file():
+            return p
+    raise BagError(f"no definition found for {type_name} (looked for {pkg}/{kind}/{name}.msg "
+                   f"under {', '.join(str(d) for d in _share_dirs())})")
+
+
+def _split(type_name: str) -> tuple[str, str, str]:
+    parts = type_name.split("/")
+    if len(parts) == 3:
+        return parts[0], parts[1], parts[2]
+    if len(parts) == 2:
+        return parts[0], "msg", parts[1]
+    raise BagError(f"not a ROS message type name: {type_name!r} (expected pkg/msg/Type)")
+
+
+def _field_types(text: str, pkg: str) -> list[str]:
+    """The non-primitive field types a ``.msg`` text refers to, as ``pkg/msg/Type``."""
+    out = []
+    for line in text.splitlines():
+        line = line.split("#", 1)[0].strip()
+        if not line:
+            continue
+        tokens = line.split()
+        if len(tokens) < 2:
+            continue
+        ftype = re.sub(r"\[.*?\]$", "", tokens[0])  # arrays: T[], T[3], T[<=3]
+        ftype = re.sub(r"<=\d+$", "", ftype)  # bounded strings
+        if ftype in PRIMITIVES or "=" in tokens[1] or (len(tokens) > 2 and tokens[2].startswith("=")):
+            continue  # primitive field or a constant
+        if ftype == "Header":
+            out.append("std_msgs/msg/Header")
+        elif "/" in ftype:
+            p, *rest = ftype.split("/")
+            out.append(f"{p}/msg/{rest[-1]}")
+        else:
+            out.append(f"{pkg}/msg/{ftype}")
+    return out
+
+
+def message_definition(type_name: str) -> str:
+    """The complete ``ros2msg`` definition of ``type_name`` as rosbag2 stores it."""
+    pkg, kind, name = _split(type_name)
+    top = f"{pkg}/{kind}/{name}"
+    texts: dict[str, str] = {}
+    order: list[str] = []
+
+    def visit(t: str) -> None:
+        if t in texts:
+            return
+        text = _msg_file(t).read_text()
+        texts[t] = text
+        if t != top:
+            order.append(t)
+        for dep in _field_types(text, t.split("/")[0]):
+            visit(dep)
+
+    visit(top)
+    parts = [texts[top].rstrip("\n")]
+    for t in order:
+        parts.append(f"{SEPARATOR}\nMSG: {t}\n{texts[t].rstrip(chr(10))}")
+    return "\n".join(parts) + "\n"
+
+
+def stamp_field_first(type_name: str) -> bool:
+    """Whether the type's first field is a ``std_msgs/Header`` or ``builtin_interfaces/Time``
+    (then its stamp is the first 8 bytes of the CDR payload)."""
+    text = _msg_file(type_name).read_text()
+    for line in text.splitlines():
+        line = line.split("#", 1)[0].strip()
+        if line:
+            first = line.split()[0]
+            return first in ("Header", "std_msgs/Header", "builtin_interfaces/Time", "time")
+    return False
+
+
+def publish_time_of(data: bytes, fallback: int) -> int:
+    """The stamp (ns) at the start of a CDR message whose first field is a Time, read
+    from the serialized bytes (nothing is decoded or re-encoded)."""
+    if len(data) < 12:
+        return fallback
+    fmt = "<iI" if data[1] & 1 else ">iI"  # encapsulation: 0x0001 = CDR little endian
+    sec, nsec = struct.unpack_from(fmt, data, 4)
+    return sec * 1_000_000_000 + nsec
+
+
+_INFINITE = (9223372036, 854775807)  # RMW_DURATION_INFINITE, as rosbag2 writes it
+
+
+def _duration(ns: int) -> dict:
+    if ns <= 0 or ns >= 9223372036854775807:
+        sec, nsec = _INFINITE
+        if ns == 0:
+            sec, nsec = 0, 0
+        return {"sec": sec, "nsec": nsec}
+    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+
+
+def qos_yaml(profiles: list[dict]) -> str:
+    """rosbag2's ``offered_qos_profiles`` YAML for a list of publisher profiles given as
+    dicts: history, depth, reliability, durability, liveliness (strings such as
+    ``keep_last``, ``reliable``, ``volatile``, ``automatic``) and deadline, lifespan,
+    liveliness_lease_duration (ns; 0 = unspecified, >= 2^63 - 1 = infinite)."""
+    lines = []
+    for p in profiles:
+        lines.append(f"- history: {p['history']}")
+        lines.append(f"  depth: {int(p['depth'])}")
+        lines.append(f"  reliability: {p['reliability']}")
+        lines.append(f"  durability: {p['durability']}")
+        for key in ("deadline", "lifespan"):
+            d = _duration(int(p.get(key, 0)))
+            lines += [f"  {key}:", f"    sec: {d['sec']}", f"    nsec: {d['nsec']}"]
+        lines.append(f"  liveliness: {p['liveliness']}")
+        d = _duration(int(p.get("liveliness_lease_duration", 0)))
+        lines += ["  liveliness_lease_duration:", f"    sec: {d['sec']}", f"    nsec: {d['nsec']}"]
+        lines.append(f"  avoid_ros_namespace_conventions: {'true' if p.get('avoid_ros_namespace_conventions') else 'false'}")
+    return "\n".join(lines) + ("\n" if lines else "")
+
+
+class BagWriter:
+    """A chunked, compressed MCAP file in rosbag2's form.
+
+    ``flush()`` ends the open chunk and pushes everything to the OS, so that after a
+    SIGKILL every chunk completed before it is still readable (see :func:`recover`).
+    """
+
+    def __init__(self, path: str | Path, chunk_size: int = 1024 * 1024, compression: str = "zstd"):
+        from mcap.writer import CompressionType, Writer
+
+        from . import __version__
+
+        comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+        if compression not in comp:
+            raise BagError(f"compression: must be zstd, lz4 or none (got {compression!r})")
+        self.path = Path(path)
+        try:
+            self._file: BinaryIO = open(self.path, "wb")
+        except OSError as err:
+            raise BagError(f"{self.path}: cannot write ({err.strerror or err})") from None
+        self._writer = Writer(self._file, chunk_size=chunk_size, compression=comp[compression])
+        self._writer.start(profile="ros2", library=f"formation_ros {__version__}")
+        self._schemas: dict[str, int] = {}
+        self.channels: dict[str, int] = {}
+        self.types: dict[str, str] = {}
+        self.counts: dict[str, int] = {}
+        self.closed = False
+
+    def add_channel(self, topic: str, type_name: str, offered_qos: str = "") -> int:
+        """Register ``topic`` of ``type_name`` (``pkg/msg/Type``); returns its channel id."""
+        if topic in self.channels:
+            return self.channels[topic]
+        pkg, kind, name = _split(type_name)
+        full = f"{pkg}/{kind}/{name}"
+        if full not in self._schemas:
+            self._schemas[full] = self._writer.register_schema(
+                name=full, encoding="ros2msg", data=message_definition(full).encode())
+        cid = self._writer.register_channel(
+            topic=topic, message_encoding="cdr", schema_id=self._schemas[full],
+            metadata={"offered_qos_profiles": offered_qos, "topic_type": full})
+        self.channels[topic] = cid
+        self.types[topic] = full
+        self.counts[topic] = 0
+        return cid
+
+    def write(self, topic: str, data: bytes, log_time: int, publish_time: int | None = None) -> None:
+        """Add one serialized message (times in ns since the epoch of the clock used)."""
+        cid = self.channels[topic]
+        self.counts[topic] += 1
+        self._writer.add_message(channel_id=cid, log_time=log_time, data=bytes(data),
+                                 publish_time=log_time if publish_time is None else publish_time,
+                                 sequence=self.counts[topic])
+
+    def attach(self, name: str, data: bytes, media_type: str, time_ns: int) -> None:
+        self._writer.add_attachment(create_time=time_ns, log_time=time_ns, name=name,
+                                    media_type=media_type, data=data)
+
+    def metadata(self, name: str, data: dict[str, str]) -> None:
+        self._writer.add_metadata(name, {k: str(v) for k, v in data.items()})
+
+    def flush(self) -> None:
+        if not self.closed:
+            self._writer.flush()
+
+    @property
+    def message_count(self) -> int:
+        return sum(self.counts.values())
+
+    def close(self) -> None:
+        """Finish the file: last chunk, summary, indexes, footer."""
+        if self.closed:
+            return
+        self.closed = True
+        self._writer.finish()
+        self._file.close()
+
+
+@dataclass
+class BagMessage:
+    topic: str
+    type_name: str
+    log_time: int
+    publish_time: int
+    data: bytes
+
+
+@dataclass
+class BagContents:
+    """What a bag holds besides its messages."""
+
+    channels: dict[str, str] = field(default_factory=dict)  # topic -> type
+    qos: dict[str, str] = field(default_factory=dict)  # topic -> offered_qos_profiles
+    attachments: dict[str, bytes] = field(default_factory=dict)
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    messages: list[BagMessage] = field(default_factory=list)
+    complete: bool = True  # False when the file ended early (killed writer)
+    profile: str = ""
+
+    @property
+    def scenario_text(self) -> str | None:
+        data = self.attachments.get(SCENARIO_ATTACHMENT)
+        return None if data is None else data.decode()
+
+
+def read_bag(path: str | Path, topics=None) -> BagContents:
+    """Read every record of an MCAP file in order, tolerating a truncated end (the
+    messages of every complete chunk are returned and ``complete`` is False)."""
+    from mcap.exceptions import McapError
+    from mcap.records import Attachment, Channel, Chunk, Header, Message, Metadata, Schema
+    from mcap.stream_reader import StreamReader
+
+    p = Path(path)
+    try:
+        f = open(p, "rb")
+    except OSError as err:
+        raise BagError(f"{p}: cannot read ({err.strerror or err})") from None
+    out = BagContents()
+    channels: dict[int, Channel] = {}
+    schemas: dict[int, Schema] = {}
+    wanted = None if topics is None else set(topics)
+    with f:
+        reader = StreamReader(f, emit_chunks=False)
+        try:
+            for rec in reader.records:
+                if isinstance(rec, Header):
+                    out.profile = rec.profile
+                elif isinstance(rec, Schema):
+                    schemas[rec.id] = rec
+                elif isinstance(rec, Channel):
+                    channels[rec.id] = rec
+                    schema = schemas.get(rec.schema_id)
+                    out.channels[rec.topic] = schema.name if schema else ""
+                    out.qos[rec.topic] = rec.metadata.get("offered_qos_profiles", "")
+                elif isinstance(rec, Message):
+                    ch = channels.get(rec.channel_id)
+                    if ch is None or (wanted is not None and ch.topic not in wanted):
+                        continue
+                    out.messages.append(BagMessage(ch.topic, out.channels[ch.topic], rec.log_time,
+                                                   rec.publish_time, rec.data))
+                elif isinstance(rec, Attachment):
+                    out.attachments[rec.name] = rec.data
+                elif isinstance(rec, Metadata):
+                    out.metadata[rec.name] = dict(rec.metadata)
+                elif isinstance(rec, Chunk):  # pragma: no cover - emit_chunks=False
+                    pass
+        except (McapError, EOFError, struct.error, ValueError) as err:
+            if not out.profile and not out.channels:
+                raise BagError(f"{p}: not an MCAP file ({err})") from None
+            out.complete = False
+    return out
+
+
+def recover(src: str | Path, dst: str | Path) -> tuple[int, bool]:
+    """Copy every readable record of ``src`` (e.g. a file whose recorder was killed) into
+    a finished, indexed ``dst``.  Returns ``(messages, src_was_complete)``."""
+    bag = read_bag(src)
+    w = BagWriter(dst)
+    try:
+        for topic, type_name in bag.channels.items():
+            w.add_channel(topic, type_name, bag.qos.get(topic, ""))
+        for name, data in bag.attachments.items():
+            w.attach(name, data, "application/yaml" if name.endswith(".yaml") else "application/octet-stream", 0)
+        for name, data in bag.metadata.items():
+            w.metadata(name, data)
+        for m in bag.messages:
+            w.write(m.topic, m.data, m.log_time, m.publish_time)
+    finally:
+        w.close()
+    return len(bag.messages), bag.complete
+
+
+def iter_topic(bag: BagContents, topic: str) -> Iterator[BagMessage]:
+    return (m for m in bag.messages if m.topic == topic)

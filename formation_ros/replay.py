@@ -1,0 +1,195 @@
+"""Replay a recording onto DDS with its original timing.
+
+The serialized messages are published as they were recorded (raw bytes, no decode),
+spaced by their recorded receive times divided by ``rate``, on publishers of the
+recorded types with the QoS their publishers offered.  Options: ``rate``, ``loop``, a
+topic filter, and ``/clock`` published from the bag's time (``clock``, at
+``clock_rate`` Hz of wall time; the recorded ``/clock`` is then left out).
+
+``formation-ros replay BAG [--rate R] [--loop] [--topics T ...] [--clock]`` or
+``ros2 run formation_ros replay --ros-args -p bag:=run.mcap -p rate:=2.0``
+"""
+from __future__ import annotations
+
+import sys
+import time
+from typing import Callable
+
+import yaml
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from .bag import BagContents, BagError, read_bag
+from .recorder_node import message_class
+from .scenario import Key, ScenarioError, check_value, _positive
+
+__all__ = ["Replayer", "ReplayNode", "offered_qos", "main"]
+
+REPLAY_KEYS = {
+    "bag": Key("string", "", None, "", "the MCAP file to replay", "a file written by the recorder"),
+    "rate": Key("float", 1.0, _positive, "", "playback speed: 2.0 plays twice as fast", "> 0"),
+    "loop": Key("bool", False, None, "", "start again at the end", "true or false"),
+    "topics": Key("string_list", [], None, "", "only these topics (default: all)", "topic names"),
+    "clock": Key("bool", False, None, "", "publish /clock from the bag's time", "true or false"),
+    "clock_rate": Key("float", 100.0, _positive, "Hz", "how often /clock is published", "> 0"),
+}
+
+
+def offered_qos(yaml_text: str) -> QoSProfile:
+    """The QoS to publish a recorded topic with, from its ``offered_qos_profiles``: the
+    first profile's reliability, durability and depth (at least 10); reliable, volatile,
+    depth 10 when the channel has none."""
+    qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    try:
+        profiles = yaml.safe_load(yaml_text) if yaml_text else None
+    except yaml.YAMLError:
+        profiles = None
+    if isinstance(profiles, list) and profiles and isinstance(profiles[0], dict):
+        p = profiles[0]
+        if p.get("reliability") == "best_effort":
+            qos.reliability = ReliabilityPolicy.BEST_EFFORT
+        if p.get("durability") == "transient_local":
+            qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
+        if p.get("history") == "keep_all":
+            qos.history = HistoryPolicy.KEEP_ALL
+        depth = p.get("depth")
+        if isinstance(depth, int):
+            qos.depth = max(10, depth)
+    return qos
+
+
+class Replayer:
+    """Publishes a bag's messages from ``node``; :meth:`play` does one pass."""
+
+    def __init__(self, node: Node, bag: BagContents, rate: float = 1.0, topics=None,
+                 clock: bool = False, clock_rate: float = 100.0):
+        if not rate > 0:
+            raise ScenarioError("rate", f"must be > 0 (got {rate})")
+        self.node, self.rate, self.clock, self.clock_period = node, rate, clock, 1.0 / clock_rate
+        wanted = set(topics) if topics else None
+        if wanted:
+            unknown = sorted(wanted - set(bag.channels))
+            if unknown:
+                raise ScenarioError("topics", f"not in the bag: {', '.join(unknown)}")
+        self.messages = [m for m in bag.messages
+                         if (wanted is None or m.topic in wanted) and not (clock and m.topic == "/clock")]
+        self.messages.sort(key=lambda m: m.log_time)
+        self.publishers = {}
+        for topic in sorted({m.topic for m in self.messages}):
+            cls = message_class(bag.channels[topic])
+            self.publishers[topic] = node.create_publisher(cls, topic, offered_qos(bag.qos.get(topic, "")))
+        self.clock_pub = None
+        if clock:
+            from rosgraph_msgs.msg import Clock
+
+            self.clock_pub = node.create_publisher(Clock, "/clock", QoSProfile(depth=10))
+        self.published = 0
+
+    @property
+    def duration(self) -> float:
+        """Recorded span (s) of the selected messages."""
+        if not self.messages:
+            return 0.0
+        return (self.messages[-1].log_time - self.messages[0].log_time) * 1e-9
+
+    def wait_for_subscribers(self, timeout: float, ok: Callable[[], bool]) -> bool:
+        """Wait (polling the graph) until every publisher has a subscriber, or ``timeout`` s."""
+        deadline = time.monotonic() + timeout
+        while ok() and time.monotonic() < deadline:
+            if all(p.get_subscription_count() > 0 for p in self.publishers.values()):
+                return True
+            time.sleep(0.02)
+        return False
+
+    def _publish_clock(self, bag_ns: int) -> None:
+        from rosgraph_msgs.msg import Clock
+
+        msg = Clock()
+        msg.clock.sec, msg.clock.nanosec = divmod(int(bag_ns), 1_000_000_000)
+        self.clock_pub.publish(msg)
+
+    def play(self, ok: Callable[[], bool] = lambda: True, progress: Callable | None = None) -> bool:
+        """One pass with the recorded timing; returns False when ``ok()`` turned false."""
+        if not self.messages:
+            return True
+        t0 = self.messages[0].log_time
+        start = time.monotonic()
+        next_clock = start
+        total = len(self.messages)
+        for i, m in enumerate(self.messages):
+            due = start + (m.log_time - t0) * 1e-9 / self.rate
+            while True:
+                now = time.monotonic()
+                if self.clock_pub is not None and next_clock <= min(now, due):
+                    self._publish_clock(t0 + (next_clock - start) * self.rate * 1e9)
+                    next_clock += self.clock_period
+                    continue
+                if now >= due:
+                    break
+                if not ok():
+                    return False
+                wake = due if self.clock_pub is None else min(due, next_clock)
+                time.sleep(min(0.05, max(0.0, wake - now)))
+            self.publishers[m.topic].publish(m.data)
+            self.published += 1
+            if progress is not None and (i % 200 == 0 or i == total - 1):
+                progress(i + 1, total, f"{(m.log_time - t0) * 1e-9:7.2f} s of {self.duration:.2f} s")
+        if self.clock_pub is not None:
+            self._publish_clock(self.messages[-1].log_time)
+        return True
+
+
+class ReplayNode(Node):
+    """``ros2 run formation_ros replay``: parameters ``bag``, ``rate``, ``loop``,
+    ``topics``, ``clock``, ``clock_rate``."""
+
+    def __init__(self, node_name: str = "replay", **kwargs):
+        from .ros_params import declare_keys, read_values
+
+        super().__init__(node_name, **kwargs)
+        declare_keys(self, REPLAY_KEYS)
+        v = read_values(self, REPLAY_KEYS)
+        for name, key in REPLAY_KEYS.items():
+            v[name] = check_value(name, key, v.get(name, key.default))
+        if not v["bag"]:
+            raise ScenarioError("bag", "is required (the MCAP file to replay)")
+        try:
+            bag = read_bag(v["bag"])
+        except BagError as err:
+            raise ScenarioError("bag", str(err)) from None
+        self.loop = v["loop"]
+        self.replayer = Replayer(self, bag, v["rate"], v["topics"], v["clock"], v["clock_rate"])
+
+
+def main(args=None) -> int:
+    """Entry point of ``ros2 run formation_ros replay``: plays the bag (looping if asked),
+    then exits; Ctrl-C/SIGTERM stop it cleanly."""
+    import os
+
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    rclpy.init(args=sys.argv if args is None else args)
+    prog = os.path.basename(sys.argv[0]) or "replay"
+    node = None
+    try:
+        node = ReplayNode()
+        r = node.replayer
+        r.wait_for_subscribers(2.0, rclpy.ok)
+        while r.play(rclpy.ok) and node.loop and rclpy.ok():
+            pass
+        print(f"replay: published {r.published} messages", file=sys.stderr)
+    except ScenarioError as err:
+        print(f"{prog}: error: {err}", file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

@@ -1,0 +1,412 @@
+"""Recording, independent readers, report, replay, SIGTERM/SIGKILL of the recorder."""
+import glob
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from formation_ros.bag import read_bag
+from formation_ros.metrics import score_poses
+from formation_ros.runner import run_in_process
+
+
+@pytest.fixture(scope="module")
+def recorded(paper, tmp_path_factory):
+    """The paper scenario in lock-step over DDS, recorded: (bag path, RunResult)."""
+    bag = tmp_path_factory.mktemp("bag") / "paper.mcap"
+    domain = 150 + os.getpid() % 60
+    res = run_in_process(paper, "lockstep", domain=domain, bag=str(bag))
+    return bag, res
+
+
+@pytest.fixture()
+def shm_clean():
+    before = set(glob.glob("/dev/shm/fastrtps_*"))
+    yield
+    for f in set(glob.glob("/dev/shm/fastrtps_*")) - before:
+        try:
+            os.unlink(f)
+        except OSError:
+            pass
+
+
+def cli(*args, env=None, timeout=300):
+    return subprocess.run([sys.executable, "-m", "formation_ros.cli", *args], capture_output=True,
+                          text=True, timeout=timeout, env=env)
+
+
+def test_file_is_ros2_mcap_with_schemas_qos_and_scenario(recorded, paper, paper_path):
+    from mcap.reader import make_reader
+
+    bag, res = recorded
+    with open(bag, "rb") as f:
+        reader = make_reader(f)
+        header = reader.get_header()
+        summary = reader.get_summary()
+        attachments = list(reader.iter_attachments())
+        metadata = {m.name: m.metadata for m in reader.iter_metadata()}
+    assert header.profile == "ros2"
+    assert summary is not None and summary.chunk_indexes, "finished, chunked, indexed"
+    assert {c.compression for c in summary.chunk_indexes} == {"zstd"}
+    assert all(c.compressed_size < c.uncompressed_size for c in summary.chunk_indexes)
+    schemas = {s.name: s for s in summary.schemas.values()}
+    assert set(schemas) >= {"nav_msgs/msg/Odometry", "geometry_msgs/msg/Twist",
+                            "geometry_msgs/msg/PoseStamped", "rosgraph_msgs/msg/Clock"}
+    assert all(s.encoding == "ros2msg" for s in schemas.values())
+    odom_def = schemas["nav_msgs/msg/Odometry"].data.decode()
+    for dep in ("std_msgs/msg/Header", "geometry_msgs/msg/PoseWithCovariance", "geometry_msgs/msg/Twist",
+                "builtin_interfaces/msg/Time", "geometry_msgs/msg/Quaternion"):
+        assert f"{'=' * 80}\nMSG: {dep}\n" in odom_def, dep
+    topics = {c.topic: c for c in summary.channels.values()}
+    for r in paper.names:
+        for t in ("cmd_vel", "odom", "pose"):
+            ch = topics[f"/{r}/{t}"]
+            assert ch.message_encoding == "cdr"
+            qos = yaml.safe_load(ch.metadata["offered_qos_profiles"])
+            assert isinstance(qos, list) and qos[0]["reliability"] == "reliable"
+            assert qos[0]["durability"] == "volatile" and set(qos[0]["deadline"]) == {"sec", "nsec"}
+    scen = [a for a in attachments if a.name == "scenario.yaml"]
+    assert len(scen) == 1 and scen[0].data.decode() == paper_path.read_text()
+    assert metadata["formation_ros"]["version"] and metadata["formation_ros"]["mode"] == "lockstep"
+    # nothing lost: every odometry message the simulator sent is in the file
+    counts = summary.statistics.channel_message_counts
+    by_topic = {c.topic: counts[i] for i, c in summary.channels.items()}
+    assert all(by_topic[f"/{r}/odom"] == len(res.odom_times) for r in paper.names)
+
+
+def test_rosbags_reads_every_message_with_the_right_values(recorded, paper):
+    from rosbags.highlevel import AnyReader
+
+    bag, res = recorded
+    with AnyReader([Path(bag)]) as reader:
+        types = {c.topic: c.msgtype for c in reader.connections}
+        assert types["/robot_0/odom"] == "nav_msgs/msg/Odometry"
+        assert types["/robot_0/cmd_vel"] == "geometry_msgs/msg/Twist"
+        for i, r in enumerate(paper.names):
+            conns = [c for c in reader.connections if c.topic == f"/{r}/odom"]
+            xs, stamps = [], []
+            for conn, t, raw in reader.messages(connections=conns):
+                msg = reader.deserialize(raw, conn.msgtype)
+                xs.append((msg.pose.pose.position.x, msg.pose.pose.position.y))
+                stamps.append(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)
+                assert msg.header.frame_id == "odom" and msg.child_frame_id == f"{r}/base_link"
+            np.testing.assert_array_equal(np.array(xs), res.odom_poses[:, i, :2])
+            np.testing.assert_allclose(np.array(stamps) * 1e-9, res.odom_times, atol=1e-9)
+        n_cmd = sum(1 for _ in reader.messages(connections=[c for c in reader.connections
+                                                              if c.topic == "/robot_3/cmd_vel"]))
+        assert n_cmd >= len(res.odom_times) - 1
+
+
+def test_mcap_ros2_decodes_every_message(recorded):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    from rclpy.serialization import deserialize_message
+    from geometry_msgs.msg import Twist
+
+    bag, _ = recorded
+    ours = {}
+    for m in read_bag(bag).messages:
+        if m.topic == "/robot_2/cmd_vel":
+            t = deserialize_message(m.data, Twist)
+            ours.setdefault(m.topic, []).append((t.linear.x, t.angular.z))
+    n, twists = 0, []
+    with open(bag, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for schema, channel, message, decoded in reader.iter_decoded_messages():
+            n += 1
+            if channel.topic == "/robot_2/cmd_vel":
+                twists.append((decoded.linear.x, decoded.angular.z))
+            if schema.name == "nav_msgs/msg/Odometry":
+                assert message.publish_time == decoded.header.stamp.sec * 10**9 + decoded.header.stamp.nanosec
+            if schema.name == "geometry_msgs/msg/Twist":
+                assert message.publish_time == message.log_time  # no stamp: the receive time
+    assert n == len(read_bag(bag).messages) > 20000
+    assert twists == ours["/robot_2/cmd_vel"]
+
+
+def test_report_rescores_to_the_live_numbers(recorded, paper):
+    bag, res = recorded
+    live = score_poses(res.odom_times, res.odom_poses, res.names, paper).to_dict()
+    r = cli("report", str(bag), "--json")
+    assert r.returncode == 0, r.stderr
+    rec = json.loads(r.stdout)
+    assert rec["lyapunov_nonincreasing"] == live["lyapunov_nonincreasing"]
+    for a, b in zip(rec["robots"], live["robots"]):
+        assert a["name"] == b["name"] and a["side_changes"] == b["side_changes"]
+        for k in ("min_clearance", "final_radius_error", "convergence_time"):
+            assert a[k] == pytest.approx(b[k], rel=1e-9, abs=1e-12), k
+    assert {k: v["pass"] for k, v in rec["claims"].items()} == {k: v["pass"] for k, v in live["claims"].items()}
+    table = cli("report", str(bag))
+    assert table.returncode == 0 and table.stdout.count("PASS") == 4
+
+
+def test_plot_draws_the_papers_three_figures(recorded, tmp_path):
+    import matplotlib.image
+
+    bag, _ = recorded
+    out = tmp_path / "run.png"
+    r = cli("plot", str(bag), "-o", str(out))
+    assert r.returncode == 0, r.stderr
+    img = matplotlib.image.imread(out)
+    assert img.shape[1] > 1000 and img.shape[1] > img.shape[0] and img.std() > 0.05
+
+
+def test_report_refuses_files_that_are_not_formation_runs(tmp_path):
+    from formation_ros.bag import BagWriter
+
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"not an mcap file at all")
+    r = cli("report", str(junk))
+    assert r.returncode == 2 and "not an MCAP file" in r.stderr and "Traceback" not in r.stderr
+    plain = tmp_path / "plain.mcap"
+    w = BagWriter(plain)
+    w.add_channel("/x", "geometry_msgs/msg/Twist")
+    w.close()
+    r = cli("report", str(plain))
+    assert r.returncode == 2 and "no scenario inside" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+# -- the recorder as its own process ------------------------------------------------------
+
+def recorder_process(tmp_path, domain_id, *params):
+    exe = Path(sys.executable).parent / "recorder"
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+    out = tmp_path / "rec.mcap"
+    cmd = [str(exe), "--ros-args", "-p", "robots:=[r0]", "-p", f"output:={out}", *params]
+    return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True), out
+
+
+class Twister:
+    """Publishes Twists numbered 0, 1, 2, ... on /r0/cmd_vel at about 1 kHz."""
+
+    def __init__(self, ros_context):
+        from geometry_msgs.msg import Twist
+        from rclpy.node import Node
+
+        from formation_ros.agent_node import QOS
+
+        self.node = Node("pub", context=ros_context)
+        self.pub = self.node.create_publisher(Twist, "/r0/cmd_vel", QOS)
+        self.msg, self.next = Twist(), 0
+        deadline = time.monotonic() + 20
+        while self.pub.get_subscription_count() < 1:
+            assert time.monotonic() < deadline, "the recorder did not subscribe"
+            time.sleep(0.02)
+
+    def publish(self, n):
+        for _ in range(n):
+            self.msg.linear.x = float(self.next)
+            self.pub.publish(self.msg)
+            self.next += 1
+            time.sleep(0.001)  # paced: never more in flight than the queues hold
+
+
+def recorded_values(out):
+    from geometry_msgs.msg import Twist
+    from rclpy.serialization import deserialize_message
+
+    from formation_ros.bag import BagError
+
+    try:
+        return [deserialize_message(m.data, Twist).linear.x for m in read_bag(out).messages]
+    except BagError:  # not created yet
+        return []
+
+
+def wait_until_in_file(out, value, twister=None, timeout=20.0):
+    """Poll the recording on disk (read as a killed one would be) until it holds ``value``;
+    with ``twister``, keep publishing meanwhile (the recorder may still be matching)."""
+    deadline = time.monotonic() + timeout
+    while value not in recorded_values(out):
+        assert time.monotonic() < deadline, f"{value} never reached the file ({len(recorded_values(out))} there)"
+        if twister is not None:
+            twister.publish(20)
+        else:
+            time.sleep(0.05)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_recorder_finishes_the_file_on_signal(tmp_path, ros_context, domain_id, sig, shm_clean):
+    proc, out = recorder_process(tmp_path, domain_id, "-p", "flush_period:=0.2")
+    try:
+        tw = Twister(ros_context)
+        while not recorded_values(out):  # the recorder is matched and writing
+            tw.publish(20)
+            assert proc.poll() is None
+        first = tw.next
+        tw.publish(200)  # every one of these must be in the file
+        wait_until_in_file(out, float(tw.next - 1))
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=20)
+        tw.node.destroy_node()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert "Traceback" not in err
+    bag = read_bag(out)
+    assert bag.complete
+    values = recorded_values(out)
+    assert values[-200:] == [float(v) for v in range(first, first + 200)]
+    assert values == sorted(values) and len(set(values)) == len(values)
+    assert f"recorder: wrote {len(values)} messages on 1 topics" in err
+
+
+def test_recorder_sigkill_keeps_every_completed_chunk(tmp_path, ros_context, domain_id, shm_clean):
+    proc, out = recorder_process(tmp_path, domain_id, "-p", "flush_period:=0.2")
+    try:
+        tw = Twister(ros_context)
+        while not recorded_values(out):
+            tw.publish(20)
+        tw.publish(300)
+        last = float(tw.next - 1)
+        # a chunk is completed and written at least every flush_period
+        wait_until_in_file(out, last)
+        before = recorded_values(out)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+        tw.node.destroy_node()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    bag = read_bag(out)
+    assert not bag.complete  # no summary, no footer
+    assert recorded_values(out) == before and before[-1] == last and len(before) > 300
+    fixed = tmp_path / "fixed.mcap"
+    r = cli("recover", str(out), "-o", str(fixed))
+    assert r.returncode == 0 and "ended early" in r.stderr, r.stderr
+    assert read_bag(fixed).complete
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([fixed]) as reader:
+        xs = [reader.deserialize(raw, c.msgtype).linear.x for c, _, raw in reader.messages()]
+    assert xs == before
+
+
+# -- replay ---------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def realtime_bag(tmp_path_factory):
+    from test_ros_nodes import realtime_scenario
+
+    bag = tmp_path_factory.mktemp("rt") / "rt.mcap"
+    run_in_process(realtime_scenario(duration=2.0), domain=100 + os.getpid() % 40, bag=str(bag))
+    return bag
+
+
+@pytest.mark.parametrize("rate,tolerance", [(1.0, 0.05), (10.0, 0.05)])
+def test_replay_republishes_in_order_with_the_recorded_timing(realtime_bag, ros_context, rate, tolerance):
+    """Every message of the chosen topics arrives, in order, byte for byte; each arrives
+    within ``tolerance`` s of its recorded time offset / rate."""
+    from geometry_msgs.msg import Twist
+    from nav_msgs.msg import Odometry
+    from rclpy.node import Node
+
+    from formation_ros.ros_main import make_executor
+    from formation_ros.replay import Replayer
+
+    topics = ["/a/odom", "/a/cmd_vel"]
+    bag = read_bag(realtime_bag)
+    expected = [m for m in bag.messages if m.topic in topics]
+    assert len(expected) > 100
+    sink = Node("sink", context=ros_context)
+    got = []
+    for topic, cls in (("/a/odom", Odometry), ("/a/cmd_vel", Twist)):
+        sink.create_subscription(cls, topic, lambda data, topic=topic: got.append((topic, data, time.monotonic())),
+                                 10, raw=True)
+    src = Node("replay", context=ros_context)
+    replayer = Replayer(src, bag, rate=rate, topics=topics)
+    ex = make_executor("events", ros_context)
+    ex.add_node(sink)
+    stop = threading.Event()
+
+    def spin():
+        while not stop.is_set():
+            ex.spin_once(timeout_sec=0.01)
+
+    spinner = threading.Thread(target=spin)
+    spinner.start()
+    try:
+        assert replayer.wait_for_subscribers(10.0, ros_context.ok)
+        deadline = time.monotonic() + 10
+        while not all(p.get_subscription_count() for p in replayer.publishers.values()) or \
+                not sink.count_publishers("/a/odom"):
+            assert time.monotonic() < deadline
+            time.sleep(0.01)
+        assert replayer.play(ros_context.ok)
+        deadline = time.monotonic() + 10
+        while len(got) < len(expected) and time.monotonic() < deadline:
+            time.sleep(0.01)
+    finally:
+        stop.set()
+        spinner.join(5)
+        sink.destroy_node()
+        src.destroy_node()
+    assert len(got) == len(expected)
+    for topic in topics:
+        assert [d for t, d, _ in got if t == topic] == [m.data for m in expected if m.topic == topic]
+    # timing of each topic's stream against the recorded one
+    for topic in topics:
+        rx = np.array([t for tp, _, t in got if tp == topic])
+        log = np.array([m.log_time for m in expected if m.topic == topic]) * 1e-9
+        err = (rx - rx[0]) - (log - log[0]) / rate
+        assert np.max(np.abs(err)) < tolerance, (topic, np.max(np.abs(err)))
+        assert np.median(np.abs(err)) < 0.005
+
+
+def test_processes_run_with_bag_then_report_gives_the_same_json(paper_path, tmp_path, domain_id, shm_clean):
+    bag = tmp_path / "p.mcap"
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+    live = cli("run", str(paper_path), "--processes", "--bag", str(bag), "--json", "-q", env=env)
+    assert live.returncode == 0, live.stderr
+    assert "recorder: wrote" in live.stderr
+    rec = cli("report", str(bag), "--json")
+    assert rec.returncode == 0, rec.stderr
+    a, b = json.loads(live.stdout), json.loads(rec.stdout)
+    for x, y in zip(a["robots"], b["robots"]):
+        for k in ("min_clearance", "final_radius_error", "convergence_time"):
+            assert x[k] == pytest.approx(y[k], rel=1e-9, abs=1e-12), k
+    assert a["lyapunov_nonincreasing"] == b["lyapunov_nonincreasing"] is True
+
+
+def test_replay_cli_with_topic_filter_and_clock(realtime_bag, ros_context, domain_id):
+    from nav_msgs.msg import Odometry
+    from rclpy.node import Node
+    from rosgraph_msgs.msg import Clock
+
+    from formation_ros.ros_main import make_executor
+
+    n_odom = sum(1 for m in read_bag(realtime_bag).messages if m.topic == "/b/odom")
+    sink = Node("sink", context=ros_context)
+    odoms, clocks = [], []
+    sink.create_subscription(Odometry, "/b/odom", lambda m: odoms.append(m.header.stamp.sec), 10)
+    sink.create_subscription(Clock, "/clock", lambda m: clocks.append(m.clock.sec * 10**9 + m.clock.nanosec), 10)
+    sink.create_subscription(Odometry, "/a/odom", lambda m: odoms.append("wrong topic"), 10)
+    ex = make_executor("events", ros_context)
+    ex.add_node(sink)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+    proc = subprocess.Popen([sys.executable, "-m", "formation_ros.cli", "replay", str(realtime_bag),
+                             "--topics", "/b/odom", "--rate", "4", "--clock", "--wait", "10", "-q"],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while proc.poll() is None or len(odoms) < n_odom:
+            assert time.monotonic() < deadline, (len(odoms), n_odom)
+            ex.spin_once(timeout_sec=0.02)
+        _, err = proc.communicate(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        sink.destroy_node()
+    assert proc.returncode == 0, err
+    assert f"replay: published {n_odom} messages on 1 topics" in err
+    assert len(odoms) == n_odom and "wrong topic" not in odoms
+    assert len(clocks) > 10 and clocks == sorted(clocks)

@@ -119,7 +119,7 @@ def test_colcon_build_and_ros2_run_layout(root, tmp_path, domain_id, shm_clean):
     assert check.returncode == 0, check.stderr
     prefix, share = check.stdout.split()
     assert Path(prefix) == install and Path(share) == install / "share" / "formation_ros"
-    for exe in ("agent", "simulator"):
+    for exe in ("agent", "simulator", "recorder", "replay"):
         path = install / "lib" / "formation_ros" / exe
         assert path.is_file() and os.access(path, os.X_OK), exe
     config = Path(share) / "config" / "paper.yaml"

@@ -255,15 +255,16 @@ def realtime_processes(kind: str, n: int, rate: float, duration: float, tmp: Pat
 
 
 def largest(fn, sizes, threshold=0.95):
-    """Grow n along ``sizes`` while ``fn(n) >= threshold``; returns (largest passing n, log)."""
+    """Grow n along ``sizes`` while ``fn(n) >= threshold``; returns (largest passing n as
+    text, log): ">= N" when even the largest size tried passed."""
     best, log = 0, []
     for n in sizes:
         r = fn(n)
         log.append((n, r))
         if r < threshold:
-            break
+            return str(best), log
         best = n
-    return best, log
+    return f">= {best} (the largest tried)", log
 
 
 def main() -> None:
@@ -275,7 +276,7 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="fewer sizes in the searches")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench_dds_"))
-    sizes_in = [6, 12, 24, 48] if args.quick else [6, 12, 18, 24, 36, 48, 72, 96]
+    sizes_in = [6, 12, 24, 48] if args.quick else [6, 12, 18, 24, 36, 48, 72, 96, 144, 192]
     sizes_proc = [6, 12, 24] if args.quick else [6, 12, 18, 24, 36, 48]
 
     for kind in args.executors:

@@ -165,8 +165,11 @@ class RecorderNode(Node):
             cls, topic, lambda data, topic=topic, t=type_name: self._on_message(topic, t, data), qos, raw=True)
 
     def ready(self) -> bool:
-        """Every topic it records (but /rosout, /parameter_events, /clock) has a matched
-        publisher: in a formation run, every agent and the simulator are there."""
+        """Every topic it records (but /rosout, /parameter_events, /clock), and every topic
+        of ``topics``, has a matched publisher: in a formation run, every agent and the
+        simulator are there."""
+        if self.explicit and not all(t in self.subscriptions_by_topic for t in self.explicit):
+            return False  # a listed topic has not appeared on the graph yet
         optional = ("/rosout", "/parameter_events", "/clock")
         subs = [s for t, s in self.subscriptions_by_topic.items() if s is not None and t not in optional]
         return bool(subs) and all(s.get_publisher_count() >= 1 for s in subs)

@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from formation_ros.law import LawParams, control_point, side_sign
+from formation_ros.law import LawParams
 from formation_ros.simulation import run_loop
 
 

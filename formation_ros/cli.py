@@ -163,6 +163,7 @@ def _cmd_replay(args) -> int:
             if not r.play(ctx.ok, prog) or not args.loop:
                 break
             passes += 1
+        r.delivered()
         print(f"replay: published {r.published} messages on {len(r.publishers)} topics"
               + (f" ({passes + 1} passes)" if args.loop else ""), file=sys.stderr)
     finally:

@@ -32,6 +32,8 @@ REPLAY_KEYS = {
     "topics": Key("string_list", [], None, "", "only these topics (default: all)", "topic names"),
     "clock": Key("bool", False, None, "", "publish /clock from the bag's time", "true or false"),
     "clock_rate": Key("float", 100.0, _positive, "Hz", "how often /clock is published", "> 0"),
+    "wait": Key("float", 2.0, lambda x: None if x >= 0 else "must be >= 0", "s",
+                "wait up to this long for a subscriber on every topic before playing", ">= 0"),
 }
 
 
@@ -92,11 +94,14 @@ class Replayer:
             return 0.0
         return (self.messages[-1].log_time - self.messages[0].log_time) * 1e-9
 
-    def wait_for_subscribers(self, timeout: float, ok: Callable[[], bool]) -> bool:
-        """Wait (polling the graph) until every publisher has a subscriber, or ``timeout`` s."""
+    def wait_for_subscribers(self, timeout: float, ok: Callable[[], bool], settle: float = 0.1) -> bool:
+        """Wait until every publisher has matched a subscriber, or ``timeout`` s; then
+        ``settle`` s more, for the subscribers' side of the match (a message published
+        before a volatile subscriber has matched the publisher is not delivered)."""
         deadline = time.monotonic() + timeout
         while ok() and time.monotonic() < deadline:
             if all(p.get_subscription_count() > 0 for p in self.publishers.values()):
+                time.sleep(settle)
                 return True
             time.sleep(0.02)
         return False
@@ -138,10 +143,18 @@ class Replayer:
             self._publish_clock(self.messages[-1].log_time)
         return True
 
+    def delivered(self, timeout: float = 3.0) -> bool:
+        """Wait until every subscriber acknowledged every message (see
+        :func:`~formation_ros.ros_main.wait_delivered`)."""
+        from .ros_main import wait_delivered
+
+        return wait_delivered(list(self.publishers.values()) + ([self.clock_pub] if self.clock_pub else []),
+                              timeout)
+
 
 class ReplayNode(Node):
     """``ros2 run formation_ros replay``: parameters ``bag``, ``rate``, ``loop``,
-    ``topics``, ``clock``, ``clock_rate``."""
+    ``topics``, ``clock``, ``clock_rate``, ``wait``."""
 
     def __init__(self, node_name: str = "replay", **kwargs):
         from .ros_params import declare_keys, read_values
@@ -157,38 +170,28 @@ class ReplayNode(Node):
             bag = read_bag(v["bag"])
         except BagError as err:
             raise ScenarioError("bag", str(err)) from None
-        self.loop = v["loop"]
+        self.loop, self.wait = v["loop"], v["wait"]
         self.replayer = Replayer(self, bag, v["rate"], v["topics"], v["clock"], v["clock_rate"])
+
+
+def _play(node: ReplayNode) -> None:
+    import rclpy
+
+    r = node.replayer
+    if node.wait > 0:
+        r.wait_for_subscribers(node.wait, rclpy.ok)
+    while r.play(rclpy.ok) and node.loop and rclpy.ok():
+        pass
+    r.delivered()
+    print(f"replay: published {r.published} messages", file=sys.stderr)
 
 
 def main(args=None) -> int:
     """Entry point of ``ros2 run formation_ros replay``: plays the bag (looping if asked),
     then exits; Ctrl-C/SIGTERM stop it cleanly."""
-    import os
+    from .ros_main import run_node
 
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
-
-    rclpy.init(args=sys.argv if args is None else args)
-    prog = os.path.basename(sys.argv[0]) or "replay"
-    node = None
-    try:
-        node = ReplayNode()
-        r = node.replayer
-        r.wait_for_subscribers(2.0, rclpy.ok)
-        while r.play(rclpy.ok) and node.loop and rclpy.ok():
-            pass
-        print(f"replay: published {r.published} messages", file=sys.stderr)
-    except ScenarioError as err:
-        print(f"{prog}: error: {err}", file=sys.stderr)
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(ReplayNode, args, body=_play)
 
 
 if __name__ == "__main__":  # pragma: no cover

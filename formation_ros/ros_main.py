@@ -16,7 +16,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
 from .scenario import ScenarioError
 
-__all__ = ["EXECUTORS", "make_executor", "spin_until", "run_node"]
+__all__ = ["EXECUTORS", "make_executor", "spin_until", "run_node", "wait_delivered"]
 
 EXECUTORS = ("events", "single")
 
@@ -37,20 +37,38 @@ def spin_until(executor, done: Callable[[], bool], context=None, timeout: float 
                step: float = 0.05) -> bool:
     """``spin_once`` until ``done()`` or the context shuts down or ``timeout`` (s, wall)
     passes; returns ``done()``."""
+    import math
     import time
 
-    deadline = None if timeout is None else time.monotonic() + timeout
-    ok = (lambda: context.ok()) if context is not None else rclpy.ok
-    while ok() and not done():
-        if deadline is not None and time.monotonic() > deadline:
-            break
-        executor.spin_once(timeout_sec=step)
+    deadline = math.inf if timeout is None else time.monotonic() + timeout
+    ok = context.ok if context is not None else rclpy.ok
+    spin_once = executor.spin_once
+    i = 0
+    while not done():
+        if i % 16 == 0 and (not ok() or time.monotonic() > deadline):  # every event is one call:
+            break  # check the context and the clock every 16 events only
+        spin_once(timeout_sec=step)
+        i += 1
     return done()
 
 
-def run_node(cls, args=None, until: Callable | None = None) -> int:
+def wait_delivered(publishers, timeout: float = 3.0) -> bool:
+    """Wait (at most ``timeout`` s in all) until every subscriber acknowledged every
+    message of ``publishers``, so that a process exiting right after its last message
+    loses nothing."""
+    import time
+
+    from rclpy.duration import Duration
+
+    deadline = time.monotonic() + timeout
+    return all(p.wait_for_all_acked(Duration(seconds=max(0.0, deadline - time.monotonic())))
+               for p in publishers)
+
+
+def run_node(cls, args=None, until: Callable | None = None, body: Callable | None = None) -> int:
     """Run one node class as a process: exit code 0 on Ctrl-C/SIGTERM or when
-    ``until(node)`` holds, 2 with one line on a parameter error."""
+    ``until(node)`` holds, 2 with one line on a parameter error.  ``body(node)``, when
+    given, replaces the spin loop (the replay publishes on its own schedule)."""
     import warnings
 
     rclpy.init(args=sys.argv if args is None else args)
@@ -69,9 +87,12 @@ def run_node(cls, args=None, until: Callable | None = None) -> int:
                 raise
         for w in caught:
             warnings.showwarning(w.message, w.category, w.filename, w.lineno)
-        executor = make_executor()
-        executor.add_node(node)
-        spin_until(executor, (lambda: until(node)) if until else (lambda: False))
+        if body is not None:
+            body(node)
+        else:
+            executor = make_executor()
+            executor.add_node(node)
+            spin_until(executor, (lambda: until(node)) if until else (lambda: False))
     except ScenarioError as err:
         print(f"{prog}: error: {err}", file=sys.stderr)
         return 2

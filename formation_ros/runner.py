@@ -76,8 +76,6 @@ def _deadline(scenario: Scenario, mode: str) -> float:
 
 def node_parameters(scenario: Scenario, mode: str):
     """``(simulator_overrides, agent_overrides)`` as lists of ``rclpy.parameter.Parameter``."""
-    from rclpy.parameter import Parameter
-
     def conv(v):
         return list(v) if isinstance(v, tuple) else v
 

@@ -32,7 +32,7 @@ from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.time import Time
+from builtin_interfaces.msg import Time as TimeMsg
 from rosgraph_msgs.msg import Clock
 
 from .agent_node import QOS
@@ -269,9 +269,11 @@ class SimulatorNode(Node):
             self._finish()
 
     # -- output ------------------------------------------------------------------------
-    def _stamp(self):
-        return Time(nanoseconds=int(round(self.t * 1e9))).to_msg() if self.mode == "lockstep" \
-            else self.get_clock().now().to_msg()
+    def _stamp(self) -> TimeMsg:
+        if self.mode == "lockstep":
+            sec, nanosec = divmod(int(round(self.t * 1e9)), 1_000_000_000)
+            return TimeMsg(sec=sec, nanosec=nanosec)
+        return self.get_clock().now().to_msg()
 
     def _publish_odom(self, which) -> None:
         stamp = self._stamp()
@@ -280,9 +282,10 @@ class SimulatorNode(Node):
             if not self._odom_stamps or ns != self._odom_stamps[-1]:
                 self._odom_stamps.append(ns)
                 self._odom_poses.append(self.poses.copy())
+        poses, cmds = self.poses.tolist(), self.cmd.tolist()
         for i in which:
             self.odom_sent[i] += 1
-            x, y, th = self.poses[i].tolist()
+            x, y, th = poses[i]
             msg = self._odom_msgs[i]  # reused: publish() serialises at once
             msg.header.stamp = stamp
             pose = msg.pose.pose
@@ -290,7 +293,7 @@ class SimulatorNode(Node):
             o = pose.orientation  # x, y stay 0: a rotation about z
             _, _, o.z, o.w = yaw_to_quaternion(th)
             twist = msg.twist.twist
-            twist.linear.x, twist.angular.z = self.cmd[i].tolist()
+            twist.linear.x, twist.angular.z = cmds[i]
             self.odom_pubs[i].publish(msg)
 
     def trajectory(self) -> tuple[np.ndarray, np.ndarray]:
@@ -334,11 +337,9 @@ def _done_and_delivered(node: SimulatorNode) -> bool:
     (or 2 s passed): then the process may exit without losing them."""
     if not node.done:
         return False
-    from rclpy.duration import Duration
+    from .ros_main import wait_delivered
 
-    pubs = list(node.odom_pubs) + ([node.clock_pub] if node.mode == "lockstep" else [])
-    for pub in pubs:
-        pub.wait_for_all_acked(Duration(seconds=2.0))
+    wait_delivered(list(node.odom_pubs) + ([node.clock_pub] if node.mode == "lockstep" else []), 2.0)
     return True
 
 

@@ -78,3 +78,17 @@ def spin_for(executor, seconds):
     end = time.monotonic() + seconds
     while time.monotonic() < end:
         executor.spin_once(timeout_sec=0.02)
+
+
+@pytest.fixture()
+def shm_clean():
+    """Fast DDS leaves /dev/shm/fastrtps_* behind processes that were killed: remove new ones."""
+    import glob
+
+    before = set(glob.glob("/dev/shm/fastrtps_*"))
+    yield
+    for f in set(glob.glob("/dev/shm/fastrtps_*")) - before:
+        try:
+            os.unlink(f)
+        except OSError:
+            pass

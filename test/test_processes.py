@@ -39,18 +39,6 @@ def children_of(pid):
     return out
 
 
-@pytest.fixture()
-def shm_clean():
-    """Fast DDS leaves /dev/shm/fastrtps_* behind processes that were killed: remove new ones."""
-    before = set(glob.glob("/dev/shm/fastrtps_*"))
-    yield
-    for f in set(glob.glob("/dev/shm/fastrtps_*")) - before:
-        try:
-            os.unlink(f)
-        except OSError:
-            pass
-
-
 def test_processes_layout_runs_the_paper_scenario_and_leaves_nothing(paper, domain_id, shm_clean):
     pids = []
     res = run_processes(paper, "lockstep", domain=domain_id, on_start=pids.extend)

@@ -1,5 +1,4 @@
 """Recording, independent readers, report, replay, SIGTERM/SIGKILL of the recorder."""
-import glob
 import json
 import os
 import signal
@@ -25,17 +24,6 @@ def recorded(paper, tmp_path_factory):
     domain = 150 + os.getpid() % 60
     res = run_in_process(paper, "lockstep", domain=domain, bag=str(bag))
     return bag, res
-
-
-@pytest.fixture()
-def shm_clean():
-    before = set(glob.glob("/dev/shm/fastrtps_*"))
-    yield
-    for f in set(glob.glob("/dev/shm/fastrtps_*")) - before:
-        try:
-            os.unlink(f)
-        except OSError:
-            pass
 
 
 def cli(*args, env=None, timeout=300):
@@ -377,7 +365,8 @@ def test_processes_run_with_bag_then_report_gives_the_same_json(paper_path, tmp_
     assert a["lyapunov_nonincreasing"] == b["lyapunov_nonincreasing"] is True
 
 
-def test_replay_cli_with_topic_filter_and_clock(realtime_bag, ros_context, domain_id):
+@pytest.mark.parametrize("command", ["formation-ros replay", "ros2 run formation_ros replay"])
+def test_replay_commands_with_topic_filter_and_clock(realtime_bag, ros_context, domain_id, command):
     from nav_msgs.msg import Odometry
     from rclpy.node import Node
     from rosgraph_msgs.msg import Clock
@@ -393,9 +382,13 @@ def test_replay_cli_with_topic_filter_and_clock(realtime_bag, ros_context, domai
     ex = make_executor("events", ros_context)
     ex.add_node(sink)
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
-    proc = subprocess.Popen([sys.executable, "-m", "formation_ros.cli", "replay", str(realtime_bag),
-                             "--topics", "/b/odom", "--rate", "4", "--clock", "--wait", "10", "-q"],
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    if command == "formation-ros replay":
+        cmd = [sys.executable, "-m", "formation_ros.cli", "replay", str(realtime_bag),
+               "--topics", "/b/odom", "--rate", "4", "--clock", "--wait", "10", "-q"]
+    else:  # the executable `ros2 run` starts, with its parameters
+        cmd = [str(Path(sys.executable).parent / "replay"), "--ros-args", "-p", f"bag:={realtime_bag}",
+               "-p", "topics:=[/b/odom]", "-p", "rate:=4.0", "-p", "clock:=true", "-p", "wait:=10.0"]
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 60
         while proc.poll() is None or len(odoms) < n_odom:
@@ -407,6 +400,6 @@ def test_replay_cli_with_topic_filter_and_clock(realtime_bag, ros_context, domai
             proc.kill()
         sink.destroy_node()
     assert proc.returncode == 0, err
-    assert f"replay: published {n_odom} messages on 1 topics" in err
+    assert f"replay: published {n_odom} messages" in err
     assert len(odoms) == n_odom and "wrong topic" not in odoms
     assert len(clocks) > 10 and clocks == sorted(clocks)

@@ -78,12 +78,13 @@ def test_realtime_run_converges(domain_id):
     assert all(r.min_clearance > 0.0 for r in rep.robots)
 
 
-def test_agent_with_stale_odometry_commands_zero_then_resumes(ros_context):
-    ctx = ros_context
-    agent = AgentNode(context=ctx, namespace="/r", parameter_overrides=params(
-        **AGENT_PARAMS, mode="realtime", control_rate=20.0, odom_timeout=0.3))
+def realtime_agent_with_probe(ctx, odom_timeout):
+    """A real-time agent on /r and a probe node in the robot's place: odometry at 20 Hz
+    while ``feeding["on"]``, every command collected in ``cmds`` as (v, w)."""
     from rclpy.node import Node
 
+    agent = AgentNode(context=ctx, namespace="/r", parameter_overrides=params(
+        **AGENT_PARAMS, mode="realtime", control_rate=20.0, odom_timeout=odom_timeout))
     probe = Node("probe", context=ctx)
     cmds = []
     probe.create_subscription(Twist, "/r/cmd_vel", lambda m: cmds.append((m.linear.x, m.angular.z)), QOS)
@@ -93,6 +94,11 @@ def test_agent_with_stale_odometry_commands_zero_then_resumes(ros_context):
     ex = make_executor("events", ctx)
     ex.add_node(agent)
     ex.add_node(probe)
+    return agent, probe, cmds, feeding, ex
+
+
+def test_agent_with_stale_odometry_commands_zero_then_resumes(ros_context):
+    agent, probe, cmds, feeding, ex = realtime_agent_with_probe(ros_context, odom_timeout=0.3)
     try:
         wait_for(ex, lambda: sum(1 for c in cmds if c != (0.0, 0.0)) >= 5, what="commands from fresh odometry")
         assert all(math.isfinite(v) and math.isfinite(w) and abs(v) > 0.1 for v, w in cmds)
@@ -218,21 +224,10 @@ def test_simulator_stops_a_robot_whose_command_is_stale(ros_context):
 
 
 def test_invalid_live_parameter_is_refused_and_the_agent_keeps_running(ros_context):
-    from rclpy.node import Node
     from rclpy.parameter_client import AsyncParameterClient
 
-    ctx = ros_context
-    agent = AgentNode(context=ctx, namespace="/r", parameter_overrides=params(
-        **AGENT_PARAMS, mode="realtime", control_rate=20.0, odom_timeout=5.0))
-    probe = Node("probe", context=ctx)
-    cmds = []
-    probe.create_subscription(Twist, "/r/cmd_vel", lambda m: cmds.append((m.linear.x, m.angular.z)), QOS)
-    pub = probe.create_publisher(Odometry, "/r/odom", QOS)
-    probe.create_timer(0.05, lambda: pub.publish(odom_msg(2.0, 0.5, math.pi)))
+    agent, probe, cmds, _, ex = realtime_agent_with_probe(ros_context, odom_timeout=5.0)
     client = AsyncParameterClient(probe, "/r/agent")
-    ex = make_executor("events", ctx)
-    ex.add_node(agent)
-    ex.add_node(probe)
 
     def set_params(*ps):
         fut = client.set_parameters(list(ps))

@@ -213,10 +213,22 @@ def realtime_in_process(kind: str, n: int, rate: float, duration: float, tmp: Pa
     return float(np.mean(ratios))
 
 
-def realtime_processes(kind: str, n: int, rate: float, duration: float, tmp: Path) -> tuple[float, int]:
-    """(mean achieved ÷ commanded rate, peak RSS kB of one node process), a process per node.
+def vm_hwm_kb(pid: int) -> int:
+    """Peak resident set (VmHWM, kB) of a running process, 0 once it is gone."""
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1])
+    except OSError:
+        pass
+    return 0
 
-    A raw counter in this process timestamps every cmd_vel (its own context and thread)."""
+
+def realtime_processes(kind: str, n: int, rate: float, duration: float, tmp: Path) -> tuple[float, int]:
+    """(mean achieved ÷ commanded rate, largest peak RSS in kB of one node process), a
+    process per node.  A raw counter in this process timestamps every cmd_vel (its own
+    context and thread), which also samples the node processes' VmHWM."""
     path = scenario_file(n, rate, duration, "realtime", tmp)
     sc = load_scenario(path)
     domain = next_domain()
@@ -230,15 +242,21 @@ def realtime_processes(kind: str, n: int, rate: float, duration: float, tmp: Pat
     ex = make_executor(kind, ctx)
     ex.add_node(node)
     stop = threading.Event()
+    pids: list[int] = []
+    peak = [0]
 
     def spin():
+        last = 0.0
         while not stop.is_set():
             ex.spin_once(timeout_sec=0.05)
+            if time.monotonic() - last > 0.5:
+                last = time.monotonic()
+                peak[0] = max([peak[0]] + [vm_hwm_kb(p) for p in pids])
 
     th = threading.Thread(target=spin, daemon=True)
     th.start()
     try:
-        run_processes(sc, "realtime", domain=domain, executor=kind)
+        run_processes(sc, "realtime", domain=domain, executor=kind, on_start=pids.extend)
     finally:
         stop.set()
         th.join(5)
@@ -249,8 +267,7 @@ def realtime_processes(kind: str, n: int, rate: float, duration: float, tmp: Pat
         # the steady part: skip the first second of each robot (process start-up)
         ts = [t for t in ts if ts and t > ts[0] + 1.0]
         ratios.append(0.0 if len(ts) < 2 else (len(ts) - 1) / (ts[-1] - ts[0]) / rate)
-    peak_child = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    return float(np.mean(ratios)), peak_child
+    return float(np.mean(ratios)), peak[0]
 
 
 def largest(fn, sizes, threshold=0.95):

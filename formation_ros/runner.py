@@ -246,6 +246,7 @@ def run_processes(scenario: Scenario, mode: str | None = None, domain: int | Non
     env = dict(os.environ)
     env["ROS_DOMAIN_ID"] = str(resolve_domain(scenario, domain))
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env.setdefault("PYTHONWARNINGS", "ignore::DeprecationWarning")  # libraries' import-time noise
     if executor:
         env["FORMATION_ROS_EXECUTOR"] = executor
     params = ["--ros-args", "--log-level", log_level, "--params-file", str(Path(scenario.path).resolve()),

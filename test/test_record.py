@@ -403,3 +403,19 @@ def test_replay_commands_with_topic_filter_and_clock(realtime_bag, ros_context, 
     assert f"replay: published {n_odom} messages" in err
     assert len(odoms) == n_odom and "wrong topic" not in odoms
     assert len(clocks) > 10 and clocks == sorted(clocks)
+
+
+def test_report_reads_an_unfinished_file_and_says_so(recorded, tmp_path):
+    bag, _ = recorded
+    data = bag.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: int(len(data) * 0.6)])  # as if the recorder died there
+    r = cli("report", str(cut), "--json")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert len(out["robots"]) == 6
+    table = cli("report", str(cut))
+    assert "file not finished" in table.stdout
+    full = json.loads(cli("report", str(bag), "--json").stdout)
+    # fewer samples: the run is cut short, so it may not have converged yet
+    assert out["robots"][0]["min_clearance"] >= full["robots"][0]["min_clearance"] - 1e-12

@@ -2,8 +2,8 @@
 """Headless agent-steps per second against a minimal vectorised numpy loop (the floor).
 
 For n = 1, 10, 100, 1 000, 10 000 agents, times ``formation_ros.simulation.run_loop``
-(the package's law, saturations, mapping and exact arcs, not recording) and a
-minimal loop written inline doing the same arithmetic, in the same run, alternating
+(the package's law, saturations, mapping and the period's exact arcs, not recording)
+and a minimal loop written inline doing the same arithmetic, in the same run, alternating
 the two to share the machine's noise.  Prints agent-steps/s for both and the ratio
 package/floor (goal: >= 0.5 at n >= 1 000).  Run on demand::
 
@@ -30,6 +30,7 @@ def floor_loop(poses, p: LawParams, steps: int, substeps: int, dt: float):
     x, y, th = poses[:, 0].copy(), poses[:, 1].copy(), poses[:, 2].copy()
     qx, qy = x + d * np.cos(th), y + d * np.sin(th)
     s = np.where((O[0] - C[0]) * (qy - C[1]) - (O[1] - C[1]) * (qx - C[0]) > 0, 1.0, -1.0)
+    t = dt * np.arange(1, substeps + 1)[:, None]
     for _ in range(steps):
         c, sn = np.cos(th), np.sin(th)
         qx, qy = x + d * c, y + d * sn
@@ -47,13 +48,13 @@ def floor_loop(poses, p: LawParams, steps: int, substeps: int, dt: float):
         g = np.minimum(1.0, np.minimum(p.v_max / np.maximum(np.abs(v), 1e-300),
                                        p.w_max / np.maximum(np.abs(w), 1e-300)))
         v, w = v * g, w * g
-        for _ in range(substeps):
-            a = w * dt
-            half = th + 0.5 * a
-            chord = v * dt * np.sinc(a / (2 * np.pi))
-            x = x + chord * np.cos(half)
-            y = y + chord * np.sin(half)
-            th = th + a
+        # the period's samples, each exact from its start (what the package records)
+        a = w[None, :] * t
+        half = th[None, :] + 0.5 * a
+        chord = v[None, :] * t * np.sinc(a / (2 * np.pi))
+        xs = x[None, :] + chord * np.cos(half)
+        ys = y[None, :] + chord * np.sin(half)
+        x, y, th = xs[-1], ys[-1], th + a[-1]
     return np.column_stack((x, y, th))
 
 

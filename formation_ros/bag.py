@@ -25,7 +25,7 @@ import struct
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import BinaryIO, Iterator
+from typing import BinaryIO
 
 __all__ = [
     "BagError", "message_definition", "publish_time_of", "stamp_field_first",
@@ -343,6 +343,3 @@ def recover(src: str | Path, dst: str | Path) -> tuple[int, bool]:
         w.close()
     return len(bag.messages), bag.complete
 
-
-def iter_topic(bag: BagContents, topic: str) -> Iterator[BagMessage]:
-    return (m for m in bag.messages if m.topic == topic)

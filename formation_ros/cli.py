@@ -24,6 +24,10 @@ class Progress:
         self.stream = stream or sys.stderr
         self.enabled = enabled
         self.tty = self.enabled and self.stream.isatty()
+        self.reset()
+
+    def reset(self) -> None:
+        """Start again from 0 % (a new pass)."""
         self._next = 0.25
 
     def __call__(self, done: float, total: float, extra: str = "") -> None:
@@ -159,7 +163,7 @@ def _cmd_replay(args) -> int:
         prog = Progress("replay", enabled=not args.quiet)
         passes = 0
         while True:
-            prog._next = 0.25
+            prog.reset()
             if not r.play(ctx.ok, prog) or not args.loop:
                 break
             passes += 1
@@ -170,8 +174,6 @@ def _cmd_replay(args) -> int:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown(context=ctx)
-    if not ctx.ok() and args.loop:
-        return 0
     return 0
 
 

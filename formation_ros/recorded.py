@@ -55,21 +55,22 @@ def load_recorded_run(path: str | Path) -> RecordedRun:
     except ScenarioError as err:
         raise BagError(f"{path}: the scenario inside is invalid: {err}") from None
     names = tuple(scenario.names)
-    series = []
-    for r in names:
+    index = {}
+    for i, r in enumerate(names):
         topic = f"/{r}/odom"
         if bag.channels.get(topic) != "nav_msgs/msg/Odometry":
             raise BagError(f"{path}: no odometry of {r} ({topic}) in the file")
-        stamps, poses = {}, {}
-        for m in bag.messages:
-            if m.topic != topic:
-                continue
-            msg = deserialize_message(m.data, Odometry)
-            pose = odom_pose(msg)
-            ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-            if pose is not None and ns not in stamps:  # a resent step is the same sample
-                stamps[ns] = pose
-        series.append(stamps)
+        index[topic] = i
+    series: list[dict[int, tuple]] = [{} for _ in names]  # per robot: stamp (ns) -> pose
+    for m in bag.messages:
+        i = index.get(m.topic)
+        if i is None:
+            continue
+        msg = deserialize_message(m.data, Odometry)
+        pose = odom_pose(msg)
+        ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if pose is not None and ns not in series[i]:  # a resent step is the same sample
+            series[i][ns] = pose
     common = sorted(set.intersection(*(set(s) for s in series)))
     if not common:
         raise BagError(f"{path}: the robots' odometry has no common stamps")

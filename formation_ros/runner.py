@@ -231,6 +231,43 @@ def _stop(procs: list[subprocess.Popen], grace: float = 20.0) -> list[int]:
     return killed
 
 
+class _ClockWatch:
+    """Simulated time for the progress display of a lock-step run in other processes: a
+    small node of this process on /clock."""
+
+    def __init__(self, domain: int):
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.node import Node
+        from rosgraph_msgs.msg import Clock
+
+        from .ros_main import make_executor
+
+        from rclpy.signals import SignalHandlerOptions
+
+        self.t = 0.0
+        self.ctx = Context()  # no signal handlers: Ctrl-C/SIGTERM stay with the runner
+        rclpy.init(context=self.ctx, domain_id=domain, args=[], signal_handler_options=SignalHandlerOptions.NO)
+        self.node = Node("run_progress", context=self.ctx)
+        self.node.create_subscription(Clock, "/clock", self._on_clock, 10)
+        self.ex = make_executor(None, self.ctx)
+        self.ex.add_node(self.node)
+
+    def _on_clock(self, msg) -> None:
+        self.t = msg.clock.sec + msg.clock.nanosec * 1e-9
+
+    def spin(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end and self.ctx.ok():
+            self.ex.spin_once(timeout_sec=max(0.0, end - time.monotonic()))
+
+    def close(self) -> None:
+        import rclpy
+
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+
+
 def run_processes(scenario: Scenario, mode: str | None = None, domain: int | None = None,
                   executor: str | None = None, progress: Callable | None = None,
                   timeout: float | None = None, log=None,
@@ -267,7 +304,10 @@ def run_processes(scenario: Scenario, mode: str | None = None, domain: int | Non
         except ValueError:  # not the main thread
             old_term = None
     recorder = None
+    watch = None
     try:
+        if progress is not None and mode == "lockstep":
+            watch = _ClockWatch(int(env["ROS_DOMAIN_ID"]))
         if bag is not None:  # first, so that the simulator can wait for it (wait_subscribers)
             rec_cmd = executable("recorder") + params + [
                 "-p", f"output:={Path(bag).resolve()}", "-p", f"scenario_file:={Path(scenario.path).resolve()}"]
@@ -297,7 +337,11 @@ def run_processes(scenario: Scenario, mode: str | None = None, domain: int | Non
                 raise RunError(f"the recorder process exited early (code {recorder.returncode})")
             if progress is not None and mode == "realtime":
                 progress(time.monotonic() - t0, scenario.duration, f"{time.monotonic() - t0:5.1f} s wall")
-            time.sleep(0.1)
+            if watch is not None:
+                watch.spin(0.1)
+                progress(watch.t, scenario.duration, f"t = {watch.t:6.2f} s")
+            else:
+                time.sleep(0.1)
         if sim.returncode != 0 or not traj.is_file():
             raise RunError(f"the simulator process failed (exit code {sim.returncode})")
         if progress is not None:
@@ -306,6 +350,8 @@ def run_processes(scenario: Scenario, mode: str | None = None, domain: int | Non
         return RunResult(data["times"], data["poses"], tuple(scenario.names), mode, data["dropped"],
                          time.monotonic() - t0, data["odom_times"], data["odom_poses"])
     finally:
+        if watch is not None:
+            watch.close()
         killed = _stop(procs)
         if recorder is not None:  # last: it gets every message the others sent
             killed += _stop([recorder])

@@ -51,11 +51,12 @@ def test_processes_layout_runs_the_paper_scenario_and_leaves_nothing(paper, doma
     assert not [p for p in pids if alive(p)]
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
-def test_cli_processes_stop_on_signal_with_no_process_left(paper_path, domain_id, sig, shm_clean):
+@pytest.mark.parametrize("sig,mode", [(signal.SIGTERM, "realtime"), (signal.SIGINT, "realtime"),
+                                      (signal.SIGINT, "lockstep")])
+def test_cli_processes_stop_on_signal_with_no_process_left(paper_path, domain_id, sig, mode, shm_clean):
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
     cli = subprocess.Popen([sys.executable, "-m", "formation_ros.cli", "run", str(paper_path),
-                            "--processes", "--mode", "realtime", "-q"],
+                            "--processes", "--mode", mode],  # with the progress display
                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 30

@@ -81,7 +81,7 @@ class RecorderNode(Node):
     def __init__(self, node_name: str = "recorder", scenario_text: str | None = None,
                  scenario_path: str = "", **kwargs):
         super().__init__(node_name, **kwargs)
-        declare_keys(self, REC_KEYS)
+        declare_keys(self, REC_KEYS, read_only=True)
         v = read_values(self, REC_KEYS)
         for name, key in REC_KEYS.items():
             v[name] = check_value(name, key, v.get(name, key.default if key.default is not None else ""))

@@ -160,7 +160,7 @@ class ReplayNode(Node):
         from .ros_params import declare_keys, read_values
 
         super().__init__(node_name, **kwargs)
-        declare_keys(self, REPLAY_KEYS)
+        declare_keys(self, REPLAY_KEYS, read_only=True)
         v = read_values(self, REPLAY_KEYS)
         for name, key in REPLAY_KEYS.items():
             v[name] = check_value(name, key, v.get(name, key.default))

@@ -29,9 +29,9 @@ _TYPES = {
 }
 
 
-def _descriptor(name: str, key: Key) -> ParameterDescriptor:
+def _descriptor(name: str, key: Key, read_only: bool) -> ParameterDescriptor:
     unit = f" [{key.unit}]" if key.unit else ""
-    d = ParameterDescriptor(name=name, type=_TYPES[key.kind].value,
+    d = ParameterDescriptor(name=name, type=_TYPES[key.kind].value, read_only=read_only,
                             description=f"{key.doc}{unit}", additional_constraints=key.range)
     # Open intervals ("> 0") cannot be a FloatingPointRange: the range goes into
     # additional_constraints and the scenario validator enforces it, with its own reason.
@@ -40,16 +40,18 @@ def _descriptor(name: str, key: Key) -> ParameterDescriptor:
     return d
 
 
-def declare_keys(node: Node, keys: Mapping[str, Key]) -> None:
+def declare_keys(node: Node, keys: Mapping[str, Key], read_only: bool = False) -> None:
     """Declare each key on ``node`` with its descriptor; a bad override becomes a
-    :class:`ScenarioError` naming the parameter (one line, no traceback for the user)."""
+    :class:`ScenarioError` naming the parameter (one line, no traceback for the user).
+    ``read_only`` for nodes that read their parameters once: a live change is then
+    refused by rclpy instead of being accepted and ignored."""
     for name, key in keys.items():
         default = key.default
         try:
             if default is None or (isinstance(default, list) and not default):
-                node.declare_parameter(name, _TYPES[key.kind], _descriptor(name, key))
+                node.declare_parameter(name, _TYPES[key.kind], _descriptor(name, key, read_only))
             else:
-                node.declare_parameter(name, default, _descriptor(name, key))
+                node.declare_parameter(name, default, _descriptor(name, key, read_only))
         except InvalidParameterTypeException as err:
             raise ScenarioError(name, f"has the wrong type for a {key.kind} parameter ({err})") from None
         except InvalidParameterValueException as err:

@@ -61,7 +61,7 @@ class SimulatorNode(Node):
 
     def __init__(self, node_name: str = "simulator", **kwargs):
         super().__init__(node_name, **kwargs)
-        declare_keys(self, SIM_KEYS)
+        declare_keys(self, SIM_KEYS, read_only=True)
         v = read_values(self, SIM_KEYS)
         for name in SIM_KEYS:
             if name not in v:
@@ -76,7 +76,7 @@ class SimulatorNode(Node):
         if len(set(names)) != len(names):
             raise ScenarioError("robots", "two robots share a name")
         pose_key = SIMULATOR_KEYS["initial_poses.<robot>"]
-        declare_keys(self, {f"initial_poses.{r}": pose_key for r in names})
+        declare_keys(self, {f"initial_poses.{r}": pose_key for r in names}, read_only=True)
         poses = read_values(self, [f"initial_poses.{r}" for r in names])
         for r in names:
             if f"initial_poses.{r}" not in poses:

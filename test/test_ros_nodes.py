@@ -296,3 +296,27 @@ def test_bad_node_parameter_is_a_one_line_error(ros_context):
         AgentNode(context=ros_context, namespace="/r2", parameter_overrides=params(
             **dict(AGENT_PARAMS, k_a=3)))
     assert str(info.value).startswith("k_a: has the wrong type")
+
+
+def test_every_parameter_has_a_descriptor_and_read_once_nodes_refuse_changes(ros_context, tmp_path):
+    from formation_ros.agent_node import AGENT_KEYS
+    from formation_ros.recorder_node import RecorderNode
+    from formation_ros.simulator_node import SIM_KEYS
+
+    agent = AgentNode(context=ros_context, namespace="/r", parameter_overrides=params(**AGENT_PARAMS))
+    sim = SimulatorNode(context=ros_context, parameter_overrides=params(
+        robots=["r"], **{"initial_poses.r": [0.0, 0.0, 0.0]}, duration=1.0))
+    rec = RecorderNode(context=ros_context, parameter_overrides=params(
+        robots=["r"], output=str(tmp_path / "x.mcap")))
+    try:
+        for node, keys in ((agent, AGENT_KEYS), (sim, SIM_KEYS)):
+            for d in node.describe_parameters(list(keys)):
+                assert d.description and d.additional_constraints, d.name
+        assert [d.read_only for d in agent.describe_parameters(list(AGENT_KEYS))] == [False] * len(AGENT_KEYS)
+        res = sim.set_parameters([Parameter("cmd_timeout", value=2.0)])
+        assert not res[0].successful and sim.cmd_timeout == 0.5  # refused, not silently ignored
+        res = rec.set_parameters([Parameter("flush_period", value=2.0)])
+        assert not res[0].successful
+    finally:
+        for node in (agent, sim, rec):
+            node.destroy_node()

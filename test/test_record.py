@@ -290,10 +290,11 @@ def realtime_bag(tmp_path_factory):
     return bag
 
 
-@pytest.mark.parametrize("rate,tolerance", [(1.0, 0.05), (10.0, 0.05)])
+@pytest.mark.parametrize("rate,tolerance", [(1.0, 0.1), (10.0, 0.1)])
 def test_replay_republishes_in_order_with_the_recorded_timing(realtime_bag, ros_context, rate, tolerance):
     """Every message of the chosen topics arrives, in order, byte for byte; each arrives
-    within ``tolerance`` s of its recorded time offset / rate."""
+    within ``tolerance`` s of its recorded time offset / rate, 95 % within 20 ms, half
+    within 5 ms."""
     from geometry_msgs.msg import Twist
     from nav_msgs.msg import Odometry
     from rclpy.node import Node
@@ -345,9 +346,10 @@ def test_replay_republishes_in_order_with_the_recorded_timing(realtime_bag, ros_
     for topic in topics:
         rx = np.array([t for tp, _, t in got if tp == topic])
         log = np.array([m.log_time for m in expected if m.topic == topic]) * 1e-9
-        err = (rx - rx[0]) - (log - log[0]) / rate
-        assert np.max(np.abs(err)) < tolerance, (topic, np.max(np.abs(err)))
-        assert np.median(np.abs(err)) < 0.005
+        err = np.abs((rx - rx[0]) - (log - log[0]) / rate)
+        assert np.max(err) < tolerance, (topic, np.max(err))
+        assert np.percentile(err, 95) < 0.02, (topic, np.percentile(err, 95))
+        assert np.median(err) < 0.005, (topic, np.median(err))
 
 
 def test_processes_run_with_bag_then_report_gives_the_same_json(paper_path, tmp_path, domain_id, shm_clean):

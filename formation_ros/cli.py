@@ -105,7 +105,7 @@ def _cmd_run(args) -> int:
     report = score_poses(res.odom_times, res.odom_poses, res.names, sc)
     dropped = int(res.dropped.sum())
     print_report(report, args.json,
-                 f"{sc.path}: {len(sc.robots)} robots, {res.times[-1]:.2f} s, DDS {mode} ({layout}), "
+                 f"{sc.path}: {len(sc.robots)} robots, {res.odom_times[-1]:.2f} s, DDS {mode} ({layout}), "
                  f"{res.wall_time:.1f} s wall" + (f", {dropped} non-finite commands dropped" if dropped else ""))
     return 1 if args.strict and not report.passed else 0
 

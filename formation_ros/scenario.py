@@ -45,6 +45,7 @@ __all__ = [
     "law_params_from",
     "flatten",
     "substeps_of",
+    "check_robot_names",
     "check_value",
     "LAW_KEYS",
     "MODES",
@@ -278,6 +279,19 @@ def _read_section(flat: Mapping[str, Any], keys: Mapping[str, Key], section: str
     return out
 
 
+def check_robot_names(names) -> None:
+    """At least one robot, each a valid ROS name, no two alike."""
+    if not names:
+        raise ScenarioError("robots", "must name at least one robot")
+    seen: set[str] = set()
+    for name in names:
+        if not NAME_RE.match(name):
+            raise ScenarioError("robots", f"{name!r} is not a valid ROS name (letters, digits, _; starts with a letter)")
+        if name in seen:
+            raise ScenarioError("robots", f"two robots share the name {name!r}")
+        seen.add(name)
+
+
 def substeps_of(simulation_rate: float, control_rate: float) -> int:
     """Integration steps per control period; refused unless a whole number >= 1."""
     ratio = simulation_rate / control_rate
@@ -384,15 +398,8 @@ def parse_scenario(doc: Any, text: str = "", path: str = "") -> Scenario:
     law = law_params_from(shared)
 
     names = shared["robots"]
-    if not names:
-        raise ScenarioError("robots", "must name at least one robot")
-    seen: set[str] = set()
-    for name in names:
-        if not NAME_RE.match(name):
-            raise ScenarioError("robots", f"{name!r} is not a valid ROS name (letters, digits, _; starts with a letter)")
-        if name in seen:
-            raise ScenarioError("robots", f"two robots share the name {name!r}")
-        seen.add(name)
+    check_robot_names(names)
+    seen = set(names)
 
     pose_key = SIMULATOR_KEYS["initial_poses.<robot>"]
 

@@ -38,7 +38,7 @@ from rosgraph_msgs.msg import Clock
 from .agent_node import QOS
 from .ros_params import declare_keys, read_values
 from .scenario import (
-    NAME_RE, SHARED_KEYS, SIMULATOR_KEYS, ScenarioError, check_value, substeps_of,
+    SHARED_KEYS, SIMULATOR_KEYS, ScenarioError, check_robot_names, check_value, substeps_of,
 )
 from .unicycle import integrate_arc, integrate_period, yaw_to_quaternion
 
@@ -56,8 +56,8 @@ READY_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durabili
 
 
 class SimulatorNode(Node):
-    """The simulator.  Usual :class:`rclpy.node.Node` keywords; ``start=False`` waits for
-    :meth:`start` (tests use it)."""
+    """The simulator.  Usual :class:`rclpy.node.Node` keywords (``context``,
+    ``parameter_overrides``, ...); its parameters are read once, at construction."""
 
     def __init__(self, node_name: str = "simulator", **kwargs):
         super().__init__(node_name, **kwargs)
@@ -68,13 +68,7 @@ class SimulatorNode(Node):
                 raise ScenarioError(name, "is required")
             v[name] = check_value(name, SIM_KEYS[name], v[name])
         names = list(v["robots"])
-        if not names:
-            raise ScenarioError("robots", "must name at least one robot")
-        for name in names:
-            if not NAME_RE.match(name):
-                raise ScenarioError("robots", f"{name!r} is not a valid ROS name")
-        if len(set(names)) != len(names):
-            raise ScenarioError("robots", "two robots share a name")
+        check_robot_names(names)
         pose_key = SIMULATOR_KEYS["initial_poses.<robot>"]
         declare_keys(self, {f"initial_poses.{r}": pose_key for r in names}, read_only=True)
         poses = read_values(self, [f"initial_poses.{r}" for r in names])

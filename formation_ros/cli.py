@@ -258,6 +258,10 @@ def main(argv: list[str] | None = None) -> int:
     except BagError as err:
         print(f"formation-ros: error: {err}", file=sys.stderr)
         return 2
+    except OSError as err:  # a file the user named cannot be read or written
+        where = f"{err.filename}: " if err.filename else ""
+        print(f"formation-ros: error: {where}{err.strerror or err}", file=sys.stderr)
+        return 2
     except ScenarioError as err:
         where = getattr(args, "scenario", None)
         prefix = f"{where}: " if where and not str(err).startswith(str(where)) else ""

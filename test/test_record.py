@@ -421,3 +421,13 @@ def test_report_reads_an_unfinished_file_and_says_so(recorded, tmp_path):
     full = json.loads(cli("report", str(bag), "--json").stdout)
     # fewer samples: the run is cut short, so it may not have converged yet
     assert out["robots"][0]["min_clearance"] >= full["robots"][0]["min_clearance"] - 1e-12
+
+
+def test_unwritable_outputs_are_one_line_errors(recorded, tmp_path):
+    bag, _ = recorded
+    for args in (("plot", str(bag), "-o", "/nonexistent_dir/x.png"),
+                 ("recover", str(bag), "-o", "/nonexistent_dir/x.mcap")):
+        r = cli(*args)
+        assert r.returncode == 2, r.stderr
+        assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+        assert "/nonexistent_dir/x" in r.stderr

@@ -69,10 +69,20 @@ def run_node(cls, args=None, until: Callable | None = None, body: Callable | Non
     """Run one node class as a process: exit code 0 on Ctrl-C/SIGTERM or when
     ``until(node)`` holds, 2 with one line on a parameter error.  ``body(node)``, when
     given, replaces the spin loop (the replay publishes on its own schedule)."""
+    import re
     import warnings
 
-    rclpy.init(args=sys.argv if args is None else args)
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
+    RCLError = _rclpy.RCLError
+
     prog = os.path.basename(sys.argv[0]) or cls.__name__
+    try:
+        rclpy.init(args=sys.argv if args is None else args)
+    except RCLError as err:  # a bad --ros-args, e.g. a params file that does not parse
+        reason = re.sub(r", at /\S+:\d+", "", str(err)).replace("failed to initialize rcl: ", "")
+        print(f"{prog}: error: --ros-args: {reason}", file=sys.stderr)
+        return 2
     node = None
     try:
         with warnings.catch_warnings(record=True) as caught:

@@ -143,3 +143,22 @@ def test_colcon_build_and_ros2_run_layout(root, tmp_path, domain_id, shm_clean):
             agent.kill()
     assert agent.returncode == 0, err
     assert "Traceback" not in err
+
+
+@pytest.mark.parametrize("exe", ["agent", "simulator", "recorder"])
+def test_node_executables_refuse_bad_parameters_files_in_one_line(tmp_path, exe, domain_id, paper_path):
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+    broken = tmp_path / "broken.yaml"
+    broken.write_text("/**:\n  ros__parameters:\n    k_a: [\n")
+    typed = tmp_path / "typed.yaml"
+    typed.write_text(paper_path.read_text().replace("duration: 25.0 ", "duration: 25 "))
+    path = Path(sys.executable).parent / exe
+    r = subprocess.run([str(path), "--ros-args", "--params-file", str(broken)], env=env,
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert f"{exe}: error: --ros-args: Couldn't parse params file" in r.stderr
+    if exe == "simulator":  # the node's own validation: one line naming the parameter
+        r = subprocess.run([str(path), "--ros-args", "--params-file", str(typed)], env=env,
+                           capture_output=True, text=True, timeout=60)
+        assert r.returncode == 2 and "Traceback" not in r.stderr
+        assert "simulator: error: duration: has the wrong type" in r.stderr

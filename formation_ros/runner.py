@@ -206,16 +206,21 @@ def executable(name: str) -> list[str]:
     return [sys.executable, "-m", f"formation_ros.{name}_node"]
 
 
+def _signal_group(p: subprocess.Popen, sig: int) -> None:
+    """Send ``sig`` to the process group of ``p`` if it still runs."""
+    if p.poll() is None:
+        try:
+            os.killpg(p.pid, sig)
+        except ProcessLookupError:
+            pass
+
+
 def _stop(procs: list[subprocess.Popen], grace: float = 20.0) -> list[int]:
     """SIGTERM every still-running process group (a node shuts down cleanly on it, and a
     process still starting Python just ends), wait, SIGKILL what is left; returns the pids
     that had to be killed."""
     for p in procs:
-        if p.poll() is None:
-            try:
-                os.killpg(p.pid, signal.SIGTERM)
-            except ProcessLookupError:
-                pass
+        _signal_group(p, signal.SIGTERM)
     deadline = time.monotonic() + grace
     killed = []
     for p in procs:
@@ -327,11 +332,16 @@ def run_processes(scenario: Scenario, mode: str | None = None, domain: int | Non
         if on_start is not None:
             on_start([p.pid for p in procs] + ([recorder.pid] if recorder else []))
         deadline = t0 + (timeout or _deadline(scenario, mode))
+        agents_stopping = False
         while sim.poll() is None:
+            if traj.is_file() and not agents_stopping:  # the run is over: stop the agents at
+                agents_stopping = True  # once, before their odometry goes stale
+                for p in procs[1:]:
+                    _signal_group(p, signal.SIGTERM)
             if time.monotonic() > deadline:
                 raise RunError(f"the simulator process did not finish within {deadline - t0:.0f} s")
             for name, p in zip(names[1:], procs[1:]):
-                if p.poll() is not None:
+                if p.poll() is not None and not agents_stopping:
                     raise RunError(f"the agent process of {name} exited early (code {p.returncode})")
             if recorder is not None and recorder.poll() is not None:
                 raise RunError(f"the recorder process exited early (code {recorder.returncode})")

@@ -90,6 +90,7 @@ class SimulatorNode(Node):
         self.step_timeout = v["step_timeout"]
         self.trajectory_file = v["trajectory_file"]
         self.wait_subscribers = v["wait_subscribers"]
+        self.recorder_expected = v["wait_for_recorder"] or v["wait_subscribers"] > 1
         self.hold = v["wait_for_recorder"]  # until /recorder/ready arrives
         if self.hold:
             from std_msgs.msg import String
@@ -333,7 +334,9 @@ def _done_and_delivered(node: SimulatorNode) -> bool:
         return False
     from .ros_main import wait_delivered
 
-    wait_delivered(list(node.odom_pubs) + ([node.clock_pub] if node.mode == "lockstep" else []), 2.0)
+    # a recorder must get the last messages; agents need nothing more once the run is over
+    wait_delivered(list(node.odom_pubs) + ([node.clock_pub] if node.mode == "lockstep" else []),
+                   2.0 if node.recorder_expected else 0.2)
     return True
 
 

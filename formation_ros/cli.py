@@ -128,11 +128,10 @@ def _cmd_plot(args) -> int:
     from .recorded import load_recorded_run
 
     run = load_recorded_run(args.bag)
-    sc = run.scenario
-    d = sc.law.control_point_offset
     from .law import control_point
 
-    q = control_point(run.poses.reshape(-1, 3), d).reshape(run.poses.shape[0], -1, 2)
+    sc = run.scenario
+    q = control_point(run.poses, sc.law.control_point_offset)
     plot_run(args.output, run.times, q, run.names, sc.law, min_clearance=sc.min_clearance,
              title=args.title or f"{args.bag}: {len(run.names)} robots, recorded {run.mode}")
     print(f"plot: wrote {args.output}", file=sys.stderr)
@@ -140,18 +139,16 @@ def _cmd_plot(args) -> int:
 
 
 def _cmd_replay(args) -> int:
-    import os
-
     import rclpy
     from rclpy.context import Context
     from rclpy.node import Node
 
     from .bag import read_bag
     from .replay import Replayer
+    from .runner import env_domain
 
     bag = read_bag(args.bag)
-    env = os.environ.get("ROS_DOMAIN_ID", "")
-    domain = args.domain if args.domain is not None else (int(env) if env.isdigit() else 0)
+    domain = args.domain if args.domain is not None else env_domain()
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain, args=[])
     node = None

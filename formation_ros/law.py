@@ -81,10 +81,12 @@ class LawParams:
 
 
 def control_point(poses: np.ndarray, d: float) -> np.ndarray:
-    """Eq. 3: the off-axis control point ``q = r + d (cos theta, sin theta)`` (m), ``(n, 2)``."""
+    """Eq. 3: the off-axis control point ``q = r + d (cos theta, sin theta)`` (m).
+
+    ``poses (..., 3)`` -> ``(..., 2)``: one robot set ``(n, 3)`` or a whole run ``(T, n, 3)``."""
     poses = np.asarray(poses, dtype=float)
-    theta = poses[:, 2]
-    return np.stack((poses[:, 0] + d * np.cos(theta), poses[:, 1] + d * np.sin(theta)), axis=1)
+    theta = poses[..., 2]
+    return np.stack((poses[..., 0] + d * np.cos(theta), poses[..., 1] + d * np.sin(theta)), axis=-1)
 
 
 def unicycle_mapping(theta: np.ndarray, u: np.ndarray, d: float) -> tuple[np.ndarray, np.ndarray]:

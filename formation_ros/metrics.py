@@ -187,5 +187,5 @@ def score_poses(times: np.ndarray, poses: np.ndarray, names, scenario) -> Report
     from .law import control_point
 
     poses = np.asarray(poses, dtype=float)
-    q = control_point(poses.reshape(-1, 3), scenario.law.control_point_offset).reshape(poses.shape[0], -1, 2)
+    q = control_point(poses, scenario.law.control_point_offset)
     return score(times, q, names, scenario.law, scenario.min_clearance, scenario.radius_tolerance)

@@ -28,7 +28,7 @@ import numpy as np
 from .law import control_point
 from .scenario import Scenario, ScenarioError
 
-__all__ = ["RunResult", "RunError", "resolve_domain", "run_in_process", "run_processes",
+__all__ = ["RunResult", "RunError", "resolve_domain", "env_domain", "run_in_process", "run_processes",
            "node_parameters", "executable"]
 
 
@@ -52,7 +52,7 @@ class RunResult:
     odom_poses: np.ndarray = None
 
     def control_points(self, d: float) -> np.ndarray:
-        return control_point(self.poses.reshape(-1, 3), d).reshape(self.poses.shape[0], -1, 2)
+        return control_point(self.poses, d)
 
 
 def resolve_domain(scenario: Scenario, domain: int | None) -> int:
@@ -63,6 +63,11 @@ def resolve_domain(scenario: Scenario, domain: int | None) -> int:
         return domain
     if scenario.domain_id >= 0:
         return scenario.domain_id
+    return env_domain()
+
+
+def env_domain() -> int:
+    """``ROS_DOMAIN_ID`` when it is a number, else 0."""
     env = os.environ.get("ROS_DOMAIN_ID", "")
     return int(env) if env.isdigit() else 0
 

@@ -81,6 +81,6 @@ def simulate(scenario: Scenario, progress: Callable[[int, int], None] | None = N
     steps = scenario.control_steps
     hist, cmds = run_loop(scenario.initial_poses, law, steps, sub, dt, progress=progress)
     times = np.arange(hist.shape[0]) * dt
-    q = control_point(hist.reshape(-1, 3), law.control_point_offset).reshape(hist.shape[0], -1, 2)
+    q = control_point(hist, law.control_point_offset)
     return Trajectory(times=times, poses=hist, control_points=q, commands=cmds,
                       names=tuple(scenario.names))

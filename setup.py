@@ -17,7 +17,7 @@ setup(
     python_requires=">=3.10",
     # ROS 2 itself is not listed here: on a ROS install it comes from the distribution
     # (package.xml); on plain Python the extra "ros" brings it from PyPI.
-    install_requires=["setuptools", "numpy", "PyYAML", "mcap"],
+    install_requires=["setuptools", "numpy", "PyYAML", "mcap>=1.1", "mcap-ros2-support"],
     extras_require={
         "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-common-interfaces"],
         "plot": ["matplotlib"],
@@ -34,10 +34,10 @@ setup(
         "console_scripts": [
             "formation-ros = formation_ros.cli:main",
             # the node executables of `ros2 run formation_ros <exe>`
-            "agent = formation_ros.entry:agent",
-            "simulator = formation_ros.entry:simulator",
-            "recorder = formation_ros.entry:recorder",
-            "replay = formation_ros.entry:replay",
+            "agent = formation_ros.nodes.executables:agent",
+            "simulator = formation_ros.nodes.executables:simulator",
+            "recorder = formation_ros.nodes.executables:recorder",
+            "replay = formation_ros.nodes.executables:replay",
         ],
     },
 )

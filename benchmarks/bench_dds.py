@@ -20,7 +20,6 @@ peak RSS of one node process.  Run on demand (a few minutes)::
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import os
 import resource
 import sys
@@ -41,10 +40,10 @@ from rclpy.context import Context  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 
-from formation_ros.agent_node import QOS  # noqa: E402
-from formation_ros.ros_main import make_executor  # noqa: E402
-from formation_ros.runner import run_in_process, run_processes  # noqa: E402
-from formation_ros.scenario import load_scenario  # noqa: E402
+from formation_ros.nodes.interfaces import QOS  # noqa: E402
+from formation_ros.nodes.process import make_executor  # noqa: E402
+from formation_ros.runner import RunOptions, run_in_process, run_processes  # noqa: E402
+from formation_ros.core.scenario import load_scenario  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 _domain = [40 + os.getpid() % 50]
@@ -189,9 +188,9 @@ def formation_lockstep(kind: str, steps: int) -> tuple[float, float]:
     """(steps/s, real-time factor) of the paper scenario in lock-step, one process."""
     sc = load_scenario(ROOT / "config" / "paper.yaml")
     dur = steps / sc.control_rate
-    sc = dataclasses.replace(sc, duration=dur, shared={**sc.shared, "duration": dur})
+    sc = sc.with_values(duration=dur)
     nodes = {}
-    run_in_process(sc, "lockstep", domain=next_domain(), executor=kind,
+    run_in_process(sc, RunOptions("lockstep", domain=next_domain(), executor=kind),
                    on_nodes=lambda sim, agents, ctx, ex: nodes.update(sim=sim))
     sim = nodes["sim"]
     wall = sim.wall_finished - sim.wall_started
@@ -202,7 +201,7 @@ def realtime_in_process(kind: str, n: int, rate: float, duration: float, tmp: Pa
     """Mean over robots of achieved ÷ commanded control rate, all nodes in this process."""
     sc = load_scenario(scenario_file(n, rate, duration, "realtime", tmp))
     nodes = {}
-    run_in_process(sc, "realtime", domain=next_domain(), executor=kind,
+    run_in_process(sc, RunOptions("realtime", domain=next_domain(), executor=kind),
                    on_nodes=lambda sim, agents, ctx, ex: nodes.update(agents=agents))
     ratios = []
     for a in nodes["agents"]:
@@ -256,7 +255,7 @@ def realtime_processes(kind: str, n: int, rate: float, duration: float, tmp: Pat
     th = threading.Thread(target=spin, daemon=True)
     th.start()
     try:
-        run_processes(sc, "realtime", domain=domain, executor=kind, on_start=pids.extend)
+        run_processes(sc, RunOptions("realtime", domain=domain, executor=kind), on_start=pids.extend)
     finally:
         stop.set()
         th.join(5)

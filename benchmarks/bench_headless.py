@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Headless agent-steps per second against a minimal vectorised numpy loop (the floor).
 
-For n = 1, 10, 100, 1 000, 10 000 agents, times ``formation_ros.simulation.run_loop``
+For n = 1, 10, 100, 1 000, 10 000 agents, times ``formation_ros.core.simulation.run_loop``
 (the package's law, saturations, mapping and the period's exact arcs, not recording)
 and a minimal loop written inline doing the same arithmetic, in the same run, alternating
 the two to share the machine's noise.  Prints agent-steps/s for both and the ratio
@@ -16,8 +16,8 @@ import time
 
 import numpy as np
 
-from formation_ros.law import LawParams
-from formation_ros.simulation import run_loop
+from formation_ros.core.law import LawParams
+from formation_ros.core.simulation import run_loop
 
 
 def floor_loop(poses, p: LawParams, steps: int, substeps: int, dt: float):

@@ -56,7 +56,7 @@ def sample_messages(n: int):
 def bare_writer(msgs, path: Path) -> float:
     from mcap.writer import CompressionType, Writer
 
-    from formation_ros.bag import message_definition
+    from formation_ros.recording.bag import message_definition
 
     t0 = time.perf_counter()
     with open(path, "wb") as f:
@@ -80,7 +80,7 @@ def recorder_path(msgs, path: Path, domain: int) -> float:
     from rclpy.context import Context
     from rclpy.parameter import Parameter
 
-    from formation_ros.recorder_node import RecorderNode
+    from formation_ros.nodes.recorder import RecorderNode
 
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain, args=[])
@@ -145,7 +145,7 @@ def publisher_main(args) -> None:
 
 
 def load_test(args, tmp: Path) -> None:
-    from formation_ros.bag import read_bag
+    from formation_ros.recording.bag import read_bag
 
     domain = 60 + os.getpid() % 60
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain))

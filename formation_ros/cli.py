@@ -10,8 +10,9 @@ import json
 import sys
 
 from . import __version__
-from .bag import BagError
-from .scenario import ScenarioError, load_scenario
+from .core.scenario import load_scenario
+from .core.schema import ScenarioError
+from .recording.bag import BagError
 
 __all__ = ["main", "Progress", "print_report"]
 
@@ -49,7 +50,7 @@ class Progress:
 
 
 def print_report(report, as_json: bool, header: str = "") -> None:
-    """Print a :class:`formation_ros.metrics.Report` as the table or as one JSON object."""
+    """Print a :class:`formation_ros.core.metrics.Report` as the table or as one JSON object."""
     if as_json:
         print(json.dumps(report.to_dict(), indent=2))
     else:
@@ -59,8 +60,8 @@ def print_report(report, as_json: bool, header: str = "") -> None:
 
 
 def _cmd_simulate(args) -> int:
-    from .metrics import score_poses
-    from .simulation import simulate
+    from .core.metrics import score_poses
+    from .core.simulation import simulate
 
     sc = load_scenario(args.scenario)
     prog = Progress("simulate", enabled=not args.quiet)
@@ -75,16 +76,14 @@ def _cmd_simulate(args) -> int:
 def _cmd_run(args) -> int:
     import os
 
-    from .metrics import score_poses
-    from .runner import RunError, run_in_process, run_processes
+    from .core.metrics import score_poses
+    from .runner import RunError, RunOptions, run_in_process, run_processes
 
     sc = load_scenario(args.scenario)
     if args.duration is not None:
         if not args.duration > 0:
             raise ScenarioError("--duration", f"must be > 0 (got {args.duration})")
-        import dataclasses
-        sc = dataclasses.replace(sc, duration=args.duration,
-                                 shared={**sc.shared, "duration": args.duration})
+        sc = sc.with_values(duration=args.duration)
     mode = args.mode or sc.mode
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     prog = Progress("run", enabled=not args.quiet)
@@ -92,13 +91,9 @@ def _cmd_run(args) -> int:
     if not args.quiet:
         print(f"run: {len(sc.robots)} agents + simulator over DDS, {mode}, {layout}", file=sys.stderr)
     try:
-        level = "info" if args.verbose else "warn"
-        if args.processes:
-            res = run_processes(sc, mode, args.domain, args.executor, progress=prog, log_level=level,
-                                bag=args.bag)
-        else:
-            res = run_in_process(sc, mode, args.domain, args.executor, progress=prog, log_level=level,
-                                 bag=args.bag)
+        opts = RunOptions(mode=mode, domain=args.domain, executor=args.executor, progress=prog,
+                          log_level="info" if args.verbose else "warn", bag=args.bag)
+        res = (run_processes if args.processes else run_in_process)(sc, opts)
     except RunError as err:
         print(f"formation-ros: error: {err}", file=sys.stderr)
         return 1
@@ -111,8 +106,8 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_report(args) -> int:
-    from .metrics import score_poses
-    from .recorded import load_recorded_run
+    from .core.metrics import score_poses
+    from .recording.recorded import load_recorded_run
 
     run = load_recorded_run(args.bag)
     report = score_poses(run.times, run.poses, run.names, run.scenario)
@@ -124,11 +119,11 @@ def _cmd_report(args) -> int:
 
 
 def _cmd_plot(args) -> int:
+    from .core.law import control_point
     from .plot import plot_run
-    from .recorded import load_recorded_run
+    from .recording.recorded import load_recorded_run
 
     run = load_recorded_run(args.bag)
-    from .law import control_point
 
     sc = run.scenario
     q = control_point(run.poses, sc.law.control_point_offset)
@@ -143,8 +138,8 @@ def _cmd_replay(args) -> int:
     from rclpy.context import Context
     from rclpy.node import Node
 
-    from .bag import read_bag
-    from .replay import Replayer
+    from .nodes.replay import Replayer
+    from .recording.bag import read_bag
     from .runner import env_domain
 
     bag = read_bag(args.bag)
@@ -175,7 +170,7 @@ def _cmd_replay(args) -> int:
 
 
 def _cmd_recover(args) -> int:
-    from .bag import recover
+    from .recording.bag import recover
 
     n, complete = recover(args.bag, args.output)
     state = "was already complete" if complete else "ended early (an unfinished recording)"

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .law import LawParams
+from .core.law import LawParams
 
 __all__ = ["plot_run", "obstacle_clearance", "target_distance"]
 

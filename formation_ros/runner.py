@@ -1,6 +1,8 @@
-"""Run a scenario over DDS: the simulator node and one agent node per robot.
+"""Run a scenario over DDS: the simulator node and one agent node per robot (and a
+recorder with ``bag``).
 
-Two process layouts from the same node classes:
+:func:`plan_nodes` says which nodes a run has and with which parameters; two layouts
+start that same plan from the same node classes:
 
 - :func:`run_in_process`: every node in this process, one private ``Context`` (one DDS
   participant per node), one executor driven by ``spin_once``;
@@ -8,7 +10,8 @@ Two process layouts from the same node classes:
   executables ``ros2 run`` uses, each in its own process group; all of them are stopped
   on return, on Ctrl-C and on SIGTERM.
 
-Both return a :class:`RunResult` with the simulator's trajectory (times, poses).
+Both take :class:`RunOptions` and return a :class:`RunResult` with the simulator's
+trajectory (times, poses) and the published odometry.
 """
 from __future__ import annotations
 
@@ -19,17 +22,18 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
-from .law import control_point
-from .scenario import Scenario, ScenarioError
+from .core.law import control_point
+from .core.scenario import Scenario
+from .core.schema import ScenarioError
 
-__all__ = ["RunResult", "RunError", "resolve_domain", "env_domain", "run_in_process", "run_processes",
-           "node_parameters", "executable"]
+__all__ = ["RunResult", "RunError", "RunOptions", "NodeSpec", "plan_nodes", "resolve_domain", "env_domain",
+           "run_in_process", "run_processes", "executable"]
 
 
 class RunError(RuntimeError):
@@ -55,14 +59,63 @@ class RunResult:
         return control_point(self.poses, d)
 
 
+@dataclass
+class RunOptions:
+    """How to run a scenario (every field optional).
+
+    ``mode``: lockstep or realtime (default: the scenario's); ``domain``: ROS domain
+    (default: the scenario's ``domain_id``, ``ROS_DOMAIN_ID``, 0); ``executor``: events or
+    single; ``progress(done, total, text)``; ``timeout``: wall seconds before the run is
+    declared stuck; ``log_level``: the nodes' (debug, info, warn, error); ``bag``: record
+    the run to this MCAP file."""
+
+    mode: str | None = None
+    domain: int | None = None
+    executor: str | None = None
+    progress: Callable | None = None
+    timeout: float | None = None
+    log_level: str = "warn"
+    bag: str | None = None
+
+
+@dataclass
+class NodeSpec:
+    """One node of a run: its executable (``ros2 run formation_ros <executable>``), its
+    namespace, and the parameters it gets on top of the scenario file."""
+
+    executable: str
+    namespace: str = ""
+    parameters: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def label(self) -> str:
+        return self.namespace.strip("/") or self.executable
+
+
+def plan_nodes(scenario: Scenario, mode: str, bag: str | None = None) -> list[NodeSpec]:
+    """The nodes of a run, in start order: the recorder (first, so that the simulator can
+    wait for it), one agent per robot, the simulator.  Their parameters are the
+    scenario file's plus these overrides."""
+    nodes = []
+    if bag is not None:
+        nodes.append(NodeSpec("recorder", parameters={"mode": mode, "output": str(bag)}))
+    for name in scenario.names:
+        nodes.append(NodeSpec("agent", f"/{name}", {"mode": mode, "use_sim_time": mode == "lockstep"}))
+    sim = {"mode": mode}
+    if bag is not None:  # start once the recorder has matched everything, and it the simulator
+        sim.update(wait_subscribers=2, wait_for_recorder=True)
+    nodes.append(NodeSpec("simulator", parameters=sim))
+    return nodes
+
+
 def resolve_domain(scenario: Scenario, domain: int | None) -> int:
     """The option, else the scenario's ``domain_id``, else ``ROS_DOMAIN_ID``, else 0."""
     if domain is not None:
         if not 0 <= domain <= 232:
             raise ScenarioError("--domain", f"must be a ROS domain id from 0 to 232 (got {domain})")
         return domain
-    if scenario.domain_id >= 0:
-        return scenario.domain_id
+    if scenario.shared["domain_id"] >= 0:
+        return scenario.shared["domain_id"]
     return env_domain()
 
 
@@ -79,19 +132,6 @@ def _deadline(scenario: Scenario, mode: str) -> float:
     return 120.0 + 2.0 * scenario.duration
 
 
-def node_parameters(scenario: Scenario, mode: str):
-    """``(simulator_overrides, agent_overrides)`` as lists of ``rclpy.parameter.Parameter``."""
-    def conv(v):
-        return list(v) if isinstance(v, tuple) else v
-
-    shared = {k: conv(v) for k, v in scenario.shared.items()}
-    shared["mode"] = mode
-    sim = dict(shared)
-    sim.update({k: conv(v) for k, v in scenario.simulator.items()})
-    agent = dict(shared, use_sim_time=(mode == "lockstep"))
-    return to_parameters(sim), to_parameters(agent)
-
-
 def to_parameters(values: dict):
     """``rclpy.parameter.Parameter`` overrides; empty lists are left out (their type cannot
     be told from an empty value, and every list key defaults to empty)."""
@@ -101,62 +141,64 @@ def to_parameters(values: dict):
             if not (isinstance(v, (list, tuple)) and len(v) == 0)]
 
 
-def run_in_process(scenario: Scenario, mode: str | None = None, domain: int | None = None,
-                   executor: str | None = None, progress: Callable | None = None,
-                   timeout: float | None = None, on_nodes: Callable | None = None,
-                   log_level: str = "warn", bag: str | None = None) -> RunResult:
+def _file_values(scenario: Scenario, executable: str) -> dict[str, Any]:
+    """What a node gets from the scenario file (``/**`` plus its own section)."""
+    own = {"simulator": scenario.simulator, "recorder": scenario.recorder}.get(executable, {})
+    return {**scenario.shared, **own}
+
+
+def run_in_process(scenario: Scenario, options: RunOptions | None = None,
+                   on_nodes: Callable | None = None) -> RunResult:
     """Run ``scenario`` with all nodes in this process.  ``on_nodes(sim, agents, context,
-    executor)`` is called once the nodes exist (tests hook in there).  ``log_level``
-    (debug, info, warn, error) applies to every node's logger.  With ``bag``, a recorder
-    node writes the run to that MCAP file: the run starts once it is ready, and ends once
-    it has every odometry message and command that was sent."""
+    executor)`` is called once the nodes exist (tests hook in there).  With
+    ``options.bag``, the run starts once the recorder is ready, and ends once it has every
+    odometry message and command that was sent."""
     import rclpy
     from rclpy.context import Context
+    from rclpy.logging import LoggingSeverity, set_logger_level
 
-    from .agent_node import AgentNode
-    from .ros_main import make_executor, spin_until
-    from .simulator_node import SimulatorNode
+    from .nodes.agent import AgentNode
+    from .nodes.process import make_executor, spin_until
+    from .nodes.recorder import RecorderNode
+    from .nodes.simulator import SimulatorNode
 
-    mode = mode or scenario.mode
+    opts = options or RunOptions()
+    mode = opts.mode or scenario.mode
+    classes = {"agent": AgentNode, "simulator": SimulatorNode, "recorder": RecorderNode}
     ctx = Context()
-    rclpy.init(context=ctx, domain_id=resolve_domain(scenario, domain), args=[])
+    rclpy.init(context=ctx, domain_id=resolve_domain(scenario, opts.domain), args=[])
     nodes = []
     t0 = time.monotonic()
     try:
-        from rclpy.logging import LoggingSeverity, set_logger_level
-
-        level = getattr(LoggingSeverity, log_level.upper())
-        for logger in ["simulator"] + [f"{name}.agent" for name in scenario.names]:
-            set_logger_level(logger, level)
-        sim_params, agent_params = node_parameters(scenario, mode)
-        if bag is not None:  # start once the recorder has matched everything, and it the simulator
-            sim_params += to_parameters({"wait_for_recorder": True, "wait_subscribers": 2})
-        sim = SimulatorNode(context=ctx, parameter_overrides=sim_params)
-        nodes.append(sim)
-        agents = []
-        for name in scenario.names:
-            agents.append(AgentNode(context=ctx, namespace=f"/{name}", parameter_overrides=agent_params))
-            nodes.append(agents[-1])
-        recorder = None
-        if bag is not None:
-            from .recorder_node import RecorderNode
-
-            set_logger_level("recorder", level)
-            rec_params = dict(scenario.recorder or {}, robots=list(scenario.names), mode=mode, output=str(bag))
-            rec_params.pop("scenario_file", None)
-            recorder = RecorderNode(context=ctx, scenario_text=scenario.text, scenario_path=scenario.path,
-                                    parameter_overrides=to_parameters(rec_params))
-            nodes.append(recorder)
-        ex = make_executor(executor, ctx)
+        level = getattr(LoggingSeverity, opts.log_level.upper())
+        sim, agents, recorder = None, [], None
+        for spec in plan_nodes(scenario, mode, opts.bag):
+            values = {**_file_values(scenario, spec.executable), **spec.parameters}
+            kwargs = {}
+            if spec.executable == "recorder":
+                values = {**scenario.recorder, "robots": list(scenario.names), **spec.parameters}
+                values.pop("scenario_file", None)
+                kwargs = dict(scenario_text=scenario.text, scenario_path=scenario.path)
+            set_logger_level(f"{spec.namespace.strip('/')}.agent" if spec.namespace else spec.executable, level)
+            node = classes[spec.executable](context=ctx, namespace=spec.namespace or None,
+                                            parameter_overrides=to_parameters(values), **kwargs)
+            nodes.append(node)
+            if spec.executable == "agent":
+                agents.append(node)
+            elif spec.executable == "simulator":
+                sim = node
+            else:
+                recorder = node
+        ex = make_executor(opts.executor, ctx)
         for node in nodes:
             ex.add_node(node)
         if on_nodes is not None:
             on_nodes(sim, agents, ctx, ex)
-        deadline = time.monotonic() + (timeout or _deadline(scenario, mode))
+        deadline = time.monotonic() + (opts.timeout or _deadline(scenario, mode))
 
         def finished():
-            if progress is not None:
-                progress(sim.t, scenario.duration, f"t = {sim.t:6.2f} s")
+            if opts.progress is not None:
+                opts.progress(sim.t, scenario.duration, f"t = {sim.t:6.2f} s")
             return sim.done
 
         while ctx.ok() and not sim.done:
@@ -180,7 +222,7 @@ def run_in_process(scenario: Scenario, mode: str | None = None, domain: int | No
 
 def _drain(ex, ctx, recorder, sim, agents, timeout: float = 5.0) -> None:
     """Spin until the recorder holds every odometry message, command and pose that was sent."""
-    from .ros_main import spin_until
+    from .nodes.process import spin_until
 
     counts = recorder.writer.counts
 
@@ -200,7 +242,7 @@ def executable(name: str) -> list[str]:
 
     As ``ros2 run`` would: ``lib/formation_ros/<name>`` under an ament prefix; on plain
     Python the console script pip installed beside this interpreter; else
-    ``python -m formation_ros.<name>_node`` (the same ``main``)."""
+    ``python -m formation_ros.nodes.<name>`` (the same ``main``)."""
     for prefix in filter(None, os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep)):
         exe = Path(prefix) / "lib" / "formation_ros" / name
         if exe.is_file() and os.access(exe, os.X_OK):
@@ -208,7 +250,26 @@ def executable(name: str) -> list[str]:
     exe = Path(sys.executable).parent / name
     if exe.is_file() and os.access(exe, os.X_OK) and (exe.read_bytes()[:200].find(b"python") >= 0):
         return [str(exe)]
-    return [sys.executable, "-m", f"formation_ros.{name}_node"]
+    return [sys.executable, "-m", f"formation_ros.nodes.{name}"]
+
+
+def _ros_value(v: Any) -> str:
+    """A ``-p name:=value`` value as ``ros2 run`` takes it (YAML)."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    return str(v)
+
+
+def command_line(spec: NodeSpec, scenario: Scenario, log_level: str = "warn") -> list[str]:
+    """The command line that starts ``spec`` with the scenario file (what ``ros2 run``
+    would run)."""
+    cmd = executable(spec.executable) + ["--ros-args", "--log-level", log_level,
+                                         "--params-file", str(Path(scenario.path).resolve())]
+    if spec.namespace:
+        cmd += ["-r", f"__ns:={spec.namespace}"]
+    for k, v in spec.parameters.items():
+        cmd += ["-p", f"{k}:={_ros_value(v)}"]
+    return cmd
 
 
 def _signal_group(p: subprocess.Popen, sig: int) -> None:
@@ -249,17 +310,17 @@ class _ClockWatch:
         import rclpy
         from rclpy.context import Context
         from rclpy.node import Node
+        from rclpy.signals import SignalHandlerOptions
         from rosgraph_msgs.msg import Clock
 
-        from .ros_main import make_executor
-
-        from rclpy.signals import SignalHandlerOptions
+        from .nodes.interfaces import CLOCK_QOS, CLOCK_TOPIC
+        from .nodes.process import make_executor
 
         self.t = 0.0
         self.ctx = Context()  # no signal handlers: Ctrl-C/SIGTERM stay with the runner
         rclpy.init(context=self.ctx, domain_id=domain, args=[], signal_handler_options=SignalHandlerOptions.NO)
         self.node = Node("run_progress", context=self.ctx)
-        self.node.create_subscription(Clock, "/clock", self._on_clock, 10)
+        self.node.create_subscription(Clock, CLOCK_TOPIC, self._on_clock, CLOCK_QOS)
         self.ex = make_executor(None, self.ctx)
         self.ex.add_node(self.node)
 
@@ -278,76 +339,68 @@ class _ClockWatch:
         rclpy.try_shutdown(context=self.ctx)
 
 
-def run_processes(scenario: Scenario, mode: str | None = None, domain: int | None = None,
-                  executor: str | None = None, progress: Callable | None = None,
-                  timeout: float | None = None, log=None,
-                  on_start: Callable[[list[int]], None] | None = None,
-                  log_level: str = "warn", bag: str | None = None) -> RunResult:
+def run_processes(scenario: Scenario, options: RunOptions | None = None, log=None,
+                  on_start: Callable[[list[int]], None] | None = None) -> RunResult:
     """Run ``scenario`` with every node as its own OS process (needs ``scenario.path``).
-    ``on_start(pids)`` gets the node processes' pids once they are all started."""
+    ``on_start(pids)`` gets the node processes' pids once they are all started; ``log``
+    is a file for the nodes' output (default: their stderr is this process's)."""
     if not scenario.path:
         raise ScenarioError("scenario", "--processes needs the scenario as a file")
-    mode = mode or scenario.mode
+    opts = options or RunOptions()
+    mode = opts.mode or scenario.mode
+    progress = opts.progress
     tmp = Path(tempfile.mkdtemp(prefix="formation_ros_run_"))
     traj = tmp / "trajectory.npz"
     env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(resolve_domain(scenario, domain))
+    env["ROS_DOMAIN_ID"] = str(resolve_domain(scenario, opts.domain))
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     env.setdefault("PYTHONWARNINGS", "ignore::DeprecationWarning")  # libraries' import-time noise
-    if executor:
-        env["FORMATION_ROS_EXECUTOR"] = executor
-    params = ["--ros-args", "--log-level", log_level, "--params-file", str(Path(scenario.path).resolve()),
-              "-p", f"mode:={mode}"]
+    if opts.executor:
+        env["FORMATION_ROS_EXECUTOR"] = opts.executor
     # the nodes' log lines (stderr) go to this process's stderr; their stdout is not ours
     out, err = (log, log) if log is not None else (subprocess.DEVNULL, None)
-    procs: list[subprocess.Popen] = []
-    names = ["simulator"] + list(scenario.names)
+    specs = plan_nodes(scenario, mode, opts.bag)
+    for spec in specs:
+        if spec.executable == "simulator":
+            spec.parameters["trajectory_file"] = str(traj)
+        elif spec.executable == "recorder":
+            spec.parameters["scenario_file"] = str(Path(scenario.path).resolve())
     t0 = time.monotonic()
     old_term = signal.getsignal(signal.SIGTERM)
 
     def on_term(signum, frame):
         raise KeyboardInterrupt
 
-    if hasattr(signal, "SIGTERM"):
-        try:
-            signal.signal(signal.SIGTERM, on_term)
-        except ValueError:  # not the main thread
-            old_term = None
-    recorder = None
+    try:
+        signal.signal(signal.SIGTERM, on_term)
+    except ValueError:  # not the main thread
+        old_term = None
+    started: list[tuple[NodeSpec, subprocess.Popen]] = []
     watch = None
     try:
         if progress is not None and mode == "lockstep":
             watch = _ClockWatch(int(env["ROS_DOMAIN_ID"]))
-        if bag is not None:  # first, so that the simulator can wait for it (wait_subscribers)
-            rec_cmd = executable("recorder") + params + [
-                "-p", f"output:={Path(bag).resolve()}", "-p", f"scenario_file:={Path(scenario.path).resolve()}"]
-            recorder = subprocess.Popen(rec_cmd, env=env, stdout=out, stderr=err, stdin=subprocess.DEVNULL,
-                                        start_new_session=True)
-        for name in scenario.names:
-            cmd = executable("agent") + params + [
-                "-r", f"__ns:=/{name}", "-p", f"use_sim_time:={'true' if mode == 'lockstep' else 'false'}"]
-            procs.append(subprocess.Popen(cmd, env=env, stdout=out, stderr=err, stdin=subprocess.DEVNULL,
-                                          start_new_session=True))
-        sim_cmd = executable("simulator") + params + ["-p", f"trajectory_file:={traj}"]
-        if recorder is not None:
-            sim_cmd += ["-p", "wait_subscribers:=2", "-p", "wait_for_recorder:=true"]
-        sim = subprocess.Popen(sim_cmd, env=env, stdout=out, stderr=err, stdin=subprocess.DEVNULL,
-                               start_new_session=True)
-        procs.insert(0, sim)
+        for spec in specs:
+            started.append((spec, subprocess.Popen(command_line(spec, scenario, opts.log_level), env=env,
+                                                   stdout=out, stderr=err, stdin=subprocess.DEVNULL,
+                                                   start_new_session=True)))
+        sim = next(p for s, p in started if s.executable == "simulator")
+        agents = [(s, p) for s, p in started if s.executable == "agent"]
+        recorder = next((p for s, p in started if s.executable == "recorder"), None)
         if on_start is not None:
-            on_start([p.pid for p in procs] + ([recorder.pid] if recorder else []))
-        deadline = t0 + (timeout or _deadline(scenario, mode))
+            on_start([sim.pid] + [p.pid for _, p in agents] + ([recorder.pid] if recorder else []))
+        deadline = t0 + (opts.timeout or _deadline(scenario, mode))
         agents_stopping = False
         while sim.poll() is None:
             if traj.is_file() and not agents_stopping:  # the run is over: stop the agents at
                 agents_stopping = True  # once, before their odometry goes stale
-                for p in procs[1:]:
+                for _, p in agents:
                     _signal_group(p, signal.SIGTERM)
             if time.monotonic() > deadline:
                 raise RunError(f"the simulator process did not finish within {deadline - t0:.0f} s")
-            for name, p in zip(names[1:], procs[1:]):
+            for spec, p in agents:
                 if p.poll() is not None and not agents_stopping:
-                    raise RunError(f"the agent process of {name} exited early (code {p.returncode})")
+                    raise RunError(f"the agent process of {spec.label} exited early (code {p.returncode})")
             if recorder is not None and recorder.poll() is not None:
                 raise RunError(f"the recorder process exited early (code {recorder.returncode})")
             if progress is not None and mode == "realtime":
@@ -367,9 +420,9 @@ def run_processes(scenario: Scenario, mode: str | None = None, domain: int | Non
     finally:
         if watch is not None:
             watch.close()
-        killed = _stop(procs)
-        if recorder is not None:  # last: it gets every message the others sent
-            killed += _stop([recorder])
+        nodes = [p for s, p in started if s.executable != "recorder"]
+        killed = _stop(nodes)
+        killed += _stop([p for s, p in started if s.executable == "recorder"])  # last: it gets every message
         if old_term is not None:
             signal.signal(signal.SIGTERM, old_term)
         shutil.rmtree(tmp, ignore_errors=True)

@@ -21,7 +21,7 @@ def paper_path() -> Path:
 
 @pytest.fixture(scope="session")
 def paper(paper_path):
-    from formation_ros.scenario import load_scenario
+    from formation_ros.core.scenario import load_scenario
 
     return load_scenario(paper_path)
 

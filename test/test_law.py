@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from formation_ros import law
-from formation_ros.law import LawParams
-from formation_ros.unicycle import integrate_arc
+from formation_ros.core import law
+from formation_ros.core.law import LawParams
+from formation_ros.core.unicycle import integrate_arc
 
 RNG = np.random.default_rng(20091)
 

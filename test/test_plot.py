@@ -6,7 +6,7 @@ import sys
 import numpy as np
 import pytest
 
-from formation_ros.simulation import simulate
+from formation_ros.core.simulation import simulate
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 

@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from formation_ros.metrics import score
-from formation_ros.runner import run_processes
-from formation_ros.simulation import simulate
+from formation_ros.core.metrics import score
+from formation_ros.runner import RunOptions, run_processes
+from formation_ros.core.simulation import simulate
 
 
 def alive(pid):
@@ -41,7 +41,7 @@ def children_of(pid):
 
 def test_processes_layout_runs_the_paper_scenario_and_leaves_nothing(paper, domain_id, shm_clean):
     pids = []
-    res = run_processes(paper, "lockstep", domain=domain_id, on_start=pids.extend)
+    res = run_processes(paper, RunOptions("lockstep", domain=domain_id), on_start=pids.extend)
     assert len(pids) == 7  # the simulator and six agents, each its own process
     ref = simulate(paper)
     assert np.max(np.abs(res.poses[..., :2] - ref.poses[..., :2])) < 1e-9  # lock-step is reproducible

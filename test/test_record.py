@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 import yaml
 
-from formation_ros.bag import read_bag
-from formation_ros.metrics import score_poses
-from formation_ros.runner import run_in_process
+from formation_ros.recording.bag import read_bag
+from formation_ros.core.metrics import score_poses
+from formation_ros.runner import RunOptions, run_in_process
 
 
 @pytest.fixture(scope="module")
@@ -22,7 +22,7 @@ def recorded(paper, tmp_path_factory):
     """The paper scenario in lock-step over DDS, recorded: (bag path, RunResult)."""
     bag = tmp_path_factory.mktemp("bag") / "paper.mcap"
     domain = 150 + os.getpid() % 60
-    res = run_in_process(paper, "lockstep", domain=domain, bag=str(bag))
+    res = run_in_process(paper, RunOptions("lockstep", domain=domain, bag=str(bag)))
     return bag, res
 
 
@@ -148,7 +148,7 @@ def test_plot_draws_the_papers_three_figures(recorded, tmp_path):
 
 
 def test_report_refuses_files_that_are_not_formation_runs(tmp_path):
-    from formation_ros.bag import BagWriter
+    from formation_ros.recording.bag import BagWriter
 
     junk = tmp_path / "junk.mcap"
     junk.write_bytes(b"not an mcap file at all")
@@ -179,7 +179,7 @@ class Twister:
         from geometry_msgs.msg import Twist
         from rclpy.node import Node
 
-        from formation_ros.agent_node import QOS
+        from formation_ros.nodes.interfaces import QOS
 
         self.node = Node("pub", context=ros_context)
         self.pub = self.node.create_publisher(Twist, "/r0/cmd_vel", QOS)
@@ -201,7 +201,7 @@ def recorded_values(out):
     from geometry_msgs.msg import Twist
     from rclpy.serialization import deserialize_message
 
-    from formation_ros.bag import BagError
+    from formation_ros.recording.bag import BagError
 
     try:
         return [deserialize_message(m.data, Twist).linear.x for m in read_bag(out).messages]
@@ -286,7 +286,7 @@ def realtime_bag(tmp_path_factory):
     from test_ros_nodes import realtime_scenario
 
     bag = tmp_path_factory.mktemp("rt") / "rt.mcap"
-    run_in_process(realtime_scenario(duration=2.0), domain=100 + os.getpid() % 40, bag=str(bag))
+    run_in_process(realtime_scenario(duration=2.0), RunOptions(domain=100 + os.getpid() % 40, bag=str(bag)))
     return bag
 
 
@@ -299,8 +299,8 @@ def test_replay_republishes_in_order_with_the_recorded_timing(realtime_bag, ros_
     from nav_msgs.msg import Odometry
     from rclpy.node import Node
 
-    from formation_ros.ros_main import make_executor
-    from formation_ros.replay import Replayer
+    from formation_ros.nodes.process import make_executor
+    from formation_ros.nodes.replay import Replayer
 
     topics = ["/a/odom", "/a/cmd_vel"]
     bag = read_bag(realtime_bag)
@@ -373,7 +373,7 @@ def test_replay_commands_with_topic_filter_and_clock(realtime_bag, ros_context, 
     from rclpy.node import Node
     from rosgraph_msgs.msg import Clock
 
-    from formation_ros.ros_main import make_executor
+    from formation_ros.nodes.process import make_executor
 
     n_odom = sum(1 for m in read_bag(realtime_bag).messages if m.topic == "/b/odom")
     sink = Node("sink", context=ros_context)

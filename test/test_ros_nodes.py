@@ -8,14 +8,15 @@ from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rclpy.parameter import Parameter
 
-from formation_ros.agent_node import QOS, AgentNode
-from formation_ros.metrics import score
-from formation_ros.ros_main import make_executor
-from formation_ros.runner import run_in_process
-from formation_ros.scenario import parse_scenario
-from formation_ros.simulation import simulate
-from formation_ros.simulator_node import SimulatorNode
-from formation_ros.unicycle import yaw_to_quaternion
+from formation_ros.nodes.agent import AgentNode
+from formation_ros.nodes.interfaces import QOS
+from formation_ros.core.metrics import score
+from formation_ros.nodes.process import make_executor
+from formation_ros.runner import RunOptions, run_in_process
+from formation_ros.core.scenario import parse_scenario
+from formation_ros.core.simulation import simulate
+from formation_ros.nodes.simulator import SimulatorNode
+from formation_ros.core.unicycle import yaw_to_quaternion
 
 AGENT_PARAMS = dict(target=[0.0, 0.0], circle_radius=0.1, **{"obstacles.x": [1.2], "obstacles.y": [0.0],
                     "obstacles.radius": [0.2]}, k_a=20.0, k_nu=5.0, control_point_offset=0.05,
@@ -38,11 +39,8 @@ def odom_msg(x, y, th, stamp_ns=0):
 
 @pytest.mark.parametrize("executor", ["events", "single"])
 def test_lockstep_over_dds_matches_headless(paper, domain_id, executor):
-    import dataclasses
-
-    sc = paper if executor == "events" else dataclasses.replace(
-        paper, duration=3.0, shared={**paper.shared, "duration": 3.0})
-    res = run_in_process(sc, "lockstep", domain=domain_id, executor=executor)
+    sc = paper if executor == "events" else paper.with_values(duration=3.0)
+    res = run_in_process(sc, RunOptions("lockstep", domain=domain_id, executor=executor))
     ref = simulate(sc)
     assert res.poses.shape == ref.poses.shape
     assert np.max(np.abs(res.poses[..., :2] - ref.poses[..., :2])) < 1e-9
@@ -68,7 +66,7 @@ def realtime_scenario(duration=5.0):
 
 def test_realtime_run_converges(domain_id):
     sc = realtime_scenario()
-    res = run_in_process(sc, domain=domain_id)
+    res = run_in_process(sc, RunOptions(domain=domain_id))
     assert res.mode == "realtime"
     assert res.times[-1] >= sc.duration
     # real time: about simulation_rate samples per second of run
@@ -275,8 +273,8 @@ def test_lockstep_missing_agent_does_not_hang(ros_context):
     ex.add_node(agent)
     try:
         wait_for(ex, lambda: sim.done, timeout=20.0, what="the run to end without agent b")
-        assert sim.step == 20
-        assert sim._absent == {1}
+        assert sim.driver.step == 20
+        assert sim.driver.book.absent == {1}
         assert sim.poses[1].tolist() == [2.0, -0.5, math.pi]  # b was stopped every step
         assert sim.poses[0, 0] < 2.0 - 0.1  # a moved towards the target
     finally:
@@ -286,7 +284,7 @@ def test_lockstep_missing_agent_does_not_hang(ros_context):
 
 
 def test_bad_node_parameter_is_a_one_line_error(ros_context):
-    from formation_ros.scenario import ScenarioError
+    from formation_ros.core.schema import ScenarioError
 
     with pytest.raises(ScenarioError) as info:
         AgentNode(context=ros_context, namespace="/r", parameter_overrides=params(
@@ -299,9 +297,9 @@ def test_bad_node_parameter_is_a_one_line_error(ros_context):
 
 
 def test_every_parameter_has_a_descriptor_and_read_once_nodes_refuse_changes(ros_context, tmp_path):
-    from formation_ros.agent_node import AGENT_KEYS
-    from formation_ros.recorder_node import RecorderNode
-    from formation_ros.simulator_node import SIM_KEYS
+    from formation_ros.nodes.agent import AGENT_KEYS
+    from formation_ros.nodes.recorder import RecorderNode
+    from formation_ros.nodes.simulator import SIM_KEYS
 
     agent = AgentNode(context=ros_context, namespace="/r", parameter_overrides=params(**AGENT_PARAMS))
     sim = SimulatorNode(context=ros_context, parameter_overrides=params(

@@ -6,7 +6,8 @@ import sys
 import pytest
 import yaml
 
-from formation_ros.scenario import ScenarioError, load_scenario, parse_scenario
+from formation_ros.core.scenario import load_scenario, parse_scenario
+from formation_ros.core.schema import ScenarioError
 
 
 @pytest.fixture()
@@ -172,7 +173,7 @@ def test_cli_missing_file_and_broken_yaml(tmp_path):
 
 
 def test_readme_documents_every_scenario_key(root):
-    from formation_ros.scenario import RECORDER_KEYS, SHARED_KEYS, SIMULATOR_KEYS
+    from formation_ros.core.schema import RECORDER_KEYS, SHARED_KEYS, SIMULATOR_KEYS, SIMULATOR_NODE_KEYS
 
     readme = (root / "README.md").read_text()
     for key in list(SHARED_KEYS) + list(SIMULATOR_KEYS) + list(RECORDER_KEYS):

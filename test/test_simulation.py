@@ -7,10 +7,10 @@ import sys
 import numpy as np
 import pytest
 
-from formation_ros.law import LawParams, control_point
-from formation_ros.metrics import score
-from formation_ros.scenario import load_scenario, parse_scenario
-from formation_ros.simulation import simulate
+from formation_ros.core.law import LawParams, control_point
+from formation_ros.core.metrics import score
+from formation_ros.core.scenario import load_scenario, parse_scenario
+from formation_ros.core.simulation import simulate
 
 
 def report_of(sc, law=None):

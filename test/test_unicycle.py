@@ -3,7 +3,7 @@ import math
 
 import numpy as np
 
-from formation_ros.unicycle import integrate_arc, quaternion_to_yaw, wrap_angle, yaw_to_quaternion
+from formation_ros.core.unicycle import integrate_arc, quaternion_to_yaw, wrap_angle, yaw_to_quaternion
 
 
 def euler(poses, v, w, dt, n=200000):
@@ -48,7 +48,7 @@ def test_quaternion_round_trip():
 
 
 def test_period_samples_equal_chained_arcs():
-    from formation_ros.unicycle import integrate_period
+    from formation_ros.core.unicycle import integrate_period
 
     rng = np.random.default_rng(3)
     poses = np.column_stack((rng.uniform(-3, 3, (50, 2)), rng.uniform(-4, 4, 50)))

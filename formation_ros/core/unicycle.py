@@ -8,7 +8,8 @@ import math
 
 import numpy as np
 
-__all__ = ["integrate_arc", "integrate_period", "wrap_angle", "yaw_to_quaternion", "quaternion_to_yaw"]
+__all__ = ["integrate_arc", "integrate_period", "wrap_angle", "yaw_to_quaternion", "quaternion_to_yaw",
+           "planar_pose"]
 
 
 def integrate_arc(poses: np.ndarray, v: np.ndarray, w: np.ndarray, dt: float) -> np.ndarray:
@@ -60,3 +61,14 @@ def yaw_to_quaternion(theta: float) -> tuple[float, float, float, float]:
 def quaternion_to_yaw(x: float, y: float, z: float, w: float) -> float:
     """Yaw (rad, in ``(-pi, pi]``) of a quaternion ``(x, y, z, w)``; exact for rotations about z."""
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def planar_pose(pose) -> tuple[float, float, float] | None:
+    """``(x, y, theta)`` of anything shaped like a geometry_msgs/Pose (``position.x/y``,
+    ``orientation.x/y/z/w``: a ROS message or a decoded recording), or ``None`` when one
+    of those fields is not finite."""
+    p, o = pose.position, pose.orientation
+    vals = (p.x, p.y, o.x, o.y, o.z, o.w)
+    if not all(math.isfinite(v) for v in vals):
+        return None
+    return p.x, p.y, quaternion_to_yaw(o.x, o.y, o.z, o.w)

@@ -1,7 +1,8 @@
 """A recorded run read back: its scenario (from inside the file) and the robots' odometry.
 
 Used by ``formation-ros report`` and ``formation-ros plot``: a bag from any machine can
-be re-scored and drawn without the original config.
+be re-scored and drawn without the original config, and without ROS: messages are
+decoded with ``mcap_ros2`` from the schemas inside the file, not with rclpy.
 """
 from __future__ import annotations
 
@@ -10,10 +11,14 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core.scenario import Scenario, parse_scenario
+from ..core.schema import ScenarioError
+from ..core.unicycle import planar_pose
 from .bag import METADATA_NAME, BagContents, BagError, read_bag
-from .scenario import Scenario, ScenarioError, parse_scenario
 
-__all__ = ["RecordedRun", "load_recorded_run"]
+__all__ = ["RecordedRun", "load_recorded_run", "decoder"]
+
+ODOMETRY = "nav_msgs/msg/Odometry"
 
 
 @dataclass
@@ -37,13 +42,24 @@ class RecordedRun:
         return self.bag.metadata.get(METADATA_NAME, {}).get("mode", self.scenario.mode)
 
 
+def decoder(bag: BagContents, type_name: str, path: str = ""):
+    """A function decoding CDR bytes of ``type_name`` with the bag's own ``ros2msg``
+    schema (``mcap_ros2``, no rclpy)."""
+    from mcap.records import Schema
+    from mcap_ros2.decoder import DecoderFactory
+
+    data = bag.schemas.get(type_name)
+    if data is None:
+        raise BagError(f"{path}: no schema for {type_name} in the file")
+    try:
+        return DecoderFactory().decoder_for("cdr", Schema(id=1, name=type_name, encoding="ros2msg", data=data))
+    except Exception as err:  # a schema the parser refuses
+        raise BagError(f"{path}: the schema of {type_name} cannot be read ({err})") from None
+
+
 def load_recorded_run(path: str | Path) -> RecordedRun:
     """Read ``path``; raises :class:`BagError` (one line) when it is not a formation run."""
     import yaml
-    from nav_msgs.msg import Odometry
-    from rclpy.serialization import deserialize_message
-
-    from .agent_node import odom_pose
 
     bag = read_bag(path)
     text = bag.scenario_text
@@ -58,16 +74,17 @@ def load_recorded_run(path: str | Path) -> RecordedRun:
     index = {}
     for i, r in enumerate(names):
         topic = f"/{r}/odom"
-        if bag.channels.get(topic) != "nav_msgs/msg/Odometry":
+        if bag.channels.get(topic) != ODOMETRY:
             raise BagError(f"{path}: no odometry of {r} ({topic}) in the file")
         index[topic] = i
+    decode = decoder(bag, ODOMETRY, str(path))
     series: list[dict[int, tuple]] = [{} for _ in names]  # per robot: stamp (ns) -> pose
     for m in bag.messages:
         i = index.get(m.topic)
         if i is None:
             continue
-        msg = deserialize_message(m.data, Odometry)
-        pose = odom_pose(msg)
+        msg = decode(m.data)
+        pose = planar_pose(msg.pose.pose)
         ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         if pose is not None and ns not in series[i]:  # a resent step is the same sample
             series[i][ns] = pose

@@ -183,7 +183,7 @@ class BagWriter:
     def __init__(self, path: str | Path, chunk_size: int = 1024 * 1024, compression: str = "zstd"):
         from mcap.writer import CompressionType, Writer
 
-        from . import __version__
+        from .. import __version__
 
         comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
         if compression not in comp:
@@ -264,6 +264,7 @@ class BagContents:
     """What a bag holds besides its messages."""
 
     channels: dict[str, str] = field(default_factory=dict)  # topic -> type
+    schemas: dict[str, bytes] = field(default_factory=dict)  # type -> ros2msg definition
     qos: dict[str, str] = field(default_factory=dict)  # topic -> offered_qos_profiles
     attachments: dict[str, bytes] = field(default_factory=dict)
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
@@ -277,7 +278,7 @@ class BagContents:
         return None if data is None else data.decode()
 
 
-def read_bag(path: str | Path, topics=None) -> BagContents:
+def read_bag(path: str | Path) -> BagContents:
     """Read every record of an MCAP file in order, tolerating a truncated end (the
     messages of every complete chunk are returned and ``complete`` is False)."""
     from mcap.exceptions import McapError
@@ -292,7 +293,6 @@ def read_bag(path: str | Path, topics=None) -> BagContents:
     out = BagContents()
     channels: dict[int, Channel] = {}
     schemas: dict[int, Schema] = {}
-    wanted = None if topics is None else set(topics)
     with f:
         reader = StreamReader(f, emit_chunks=False)
         try:
@@ -305,10 +305,12 @@ def read_bag(path: str | Path, topics=None) -> BagContents:
                     channels[rec.id] = rec
                     schema = schemas.get(rec.schema_id)
                     out.channels[rec.topic] = schema.name if schema else ""
+                    if schema is not None:
+                        out.schemas[schema.name] = schema.data
                     out.qos[rec.topic] = rec.metadata.get("offered_qos_profiles", "")
                 elif isinstance(rec, Message):
                     ch = channels.get(rec.channel_id)
-                    if ch is None or (wanted is not None and ch.topic not in wanted):
+                    if ch is None:
                         continue
                     out.messages.append(BagMessage(ch.topic, out.channels[ch.topic], rec.log_time,
                                                    rec.publish_time, rec.data))

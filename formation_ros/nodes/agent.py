@@ -17,35 +17,20 @@ Modes (parameter ``mode``):
 """
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped, Twist
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from .law import control_one, control_point, side_sign
-from .ros_params import declare_keys, parameter_value, read_values
-from .scenario import LAW_KEYS, SHARED_KEYS, ScenarioError, law_params_from, check_value
-from .unicycle import quaternion_to_yaw, yaw_to_quaternion
+from ..core.law import control_one, control_point, side_sign
+from ..core.schema import AGENT_KEYS, law_from_valid
+from ..core.unicycle import yaw_to_quaternion
+from .interfaces import CMD_QOS, ODOM_QOS, POSE_QOS, odom_pose, stamp_ns
+from .params import LiveParameters, load_parameters
 
-__all__ = ["AgentNode", "main", "AGENT_KEYS", "QOS"]
-
-AGENT_KEYS = {k: SHARED_KEYS[k] for k in (*LAW_KEYS, "control_rate", "odom_timeout", "mode")}
-#: Reliable, keep last 10: what every formation topic uses.
-QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-
-
-def odom_pose(msg: Odometry) -> tuple[float, float, float] | None:
-    """``(x, y, theta)`` of an Odometry message, or ``None`` when a field is not finite."""
-    p, o = msg.pose.pose.position, msg.pose.pose.orientation
-    vals = (p.x, p.y, o.x, o.y, o.z, o.w)
-    if not all(math.isfinite(v) for v in vals):
-        return None
-    return p.x, p.y, quaternion_to_yaw(o.x, o.y, o.z, o.w)
+__all__ = ["AgentNode", "main", "AGENT_KEYS"]
 
 
 class AgentNode(Node):
@@ -54,12 +39,8 @@ class AgentNode(Node):
 
     def __init__(self, node_name: str = "agent", **kwargs):
         super().__init__(node_name, **kwargs)
-        declare_keys(self, AGENT_KEYS)
-        values = read_values(self, AGENT_KEYS)
-        self._values = values
-        self.law = law_params_from(values)  # raises ScenarioError with the field
-        for k in ("control_rate", "odom_timeout", "mode"):
-            values[k] = check_value(k, AGENT_KEYS[k], values[k])
+        values = load_parameters(self, AGENT_KEYS)  # raises ScenarioError with the field
+        self.law = law_from_valid(values)
         self.mode = values["mode"]
         self.odom_timeout = values["odom_timeout"]
 
@@ -75,12 +56,12 @@ class AgentNode(Node):
         self._answered = None  # lockstep: stamp (ns) of the last odometry answered
 
         self._cmd_msg, self._pose_msg = Twist(), PoseStamped()
-        self.cmd_pub = self.create_publisher(Twist, "cmd_vel", QOS)
-        self.pose_pub = self.create_publisher(PoseStamped, "pose", QOS)
-        self.create_subscription(Odometry, "odom", self._on_odom, QOS)
+        self.cmd_pub = self.create_publisher(Twist, "cmd_vel", CMD_QOS)
+        self.pose_pub = self.create_publisher(PoseStamped, "pose", POSE_QOS)
+        self.create_subscription(Odometry, "odom", self._on_odom, ODOM_QOS)
         self.timer = None
         self._start_timer(values["control_rate"])
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.parameters = LiveParameters(self, AGENT_KEYS, values, self._apply_parameters)
 
     # -- parameters --------------------------------------------------------------
     def _start_timer(self, rate: float) -> None:
@@ -90,32 +71,18 @@ class AgentNode(Node):
         if self.mode == "realtime":
             self.timer = self.create_timer(1.0 / rate, self._on_timer)
 
-    def _on_set_parameters(self, params) -> SetParametersResult:
-        """Live changes: applied when valid, refused with the validator's reason when not."""
-        new = dict(self._values)
-        for p in params:
-            if p.name in AGENT_KEYS:
-                new[p.name] = parameter_value(p.value)
-        try:
-            law = law_params_from(new)
-            for k in ("control_rate", "odom_timeout", "mode"):
-                new[k] = check_value(k, AGENT_KEYS[k], new[k])
-        except ScenarioError as err:
-            self.get_logger().warning(f"parameter change refused: {err}")
-            return SetParametersResult(successful=False, reason=str(err))
-        geometry_changed = (
-            not np.array_equal(law.target, self.law.target)
-            or not np.array_equal(law.obstacle_centers, self.law.obstacle_centers)
-            or law.control_point_offset != self.law.control_point_offset)
-        rate_changed = new["control_rate"] != self._values["control_rate"] or new["mode"] != self.mode
-        self._values, self.law = new, law
+    def _apply_parameters(self, new: dict, changed: list[str]) -> None:
+        """A validated live change (see :class:`LiveParameters`): applied at once."""
+        law = law_from_valid(new)
+        geometry_changed = not law.same_geometry(self.law)
+        rate_changed = "control_rate" in changed or new["mode"] != self.mode
+        self.law = law
         self.mode, self.odom_timeout = new["mode"], new["odom_timeout"]
         if geometry_changed and self.pose is not None:
             self.sign = self._side_sign(self.pose)  # new problem: sides from where the robot is now
         if rate_changed:
             self._start_timer(new["control_rate"])
-        self.get_logger().info("parameters updated: " + ", ".join(p.name for p in params))
-        return SetParametersResult(successful=True)
+        self.get_logger().info("parameters updated: " + ", ".join(changed))
 
     # -- control -------------------------------------------------------------------
     def _side_sign(self, pose) -> list[float]:
@@ -127,8 +94,8 @@ class AgentNode(Node):
         pose = odom_pose(msg)
         if pose is None:
             self.dropped += 1
-            if self.dropped == 1:
-                self.get_logger().warning("dropped odometry with a non-finite field (counting further drops)")
+            self.get_logger().warning("dropped odometry with a non-finite field (counting further drops)",
+                                      once=True)
             return
         self.pose = pose
         self._frame = msg.header.frame_id or "odom"
@@ -136,7 +103,7 @@ class AgentNode(Node):
         if self.sign is None:
             self.sign = self._side_sign(pose)
         if self.mode == "lockstep":
-            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            stamp = stamp_ns(msg.header.stamp)
             if stamp != self._answered:
                 self._answered = stamp
                 self.publish_command()
@@ -185,7 +152,7 @@ class AgentNode(Node):
 
 def main(args=None) -> int:
     """Entry point of ``ros2 run formation_ros agent``."""
-    from .ros_main import run_node
+    from .process import run_node
 
     return run_node(AgentNode, args)
 

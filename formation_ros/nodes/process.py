@@ -1,4 +1,5 @@
-"""Process plumbing shared by the node executables: init, executor, spin, clean shutdown.
+"""Process plumbing shared by the node executables and the runner: init, executor, spin,
+clean shutdown.
 
 The executor is a choice: ``events`` (``rclpy.experimental.EventsExecutor``, the
 default: the fastest here and it passes every test) or ``single``
@@ -14,7 +15,7 @@ from typing import Callable
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
-from .scenario import ScenarioError
+from ..core.schema import ScenarioError
 
 __all__ = ["EXECUTORS", "make_executor", "spin_until", "run_node", "wait_delivered"]
 
@@ -65,10 +66,12 @@ def wait_delivered(publishers, timeout: float = 3.0) -> bool:
                for p in publishers)
 
 
-def run_node(cls, args=None, until: Callable | None = None, body: Callable | None = None) -> int:
+def run_node(cls, args=None, until: Callable | None = None, body: Callable | None = None,
+             on_exit: Callable | None = None) -> int:
     """Run one node class as a process: exit code 0 on Ctrl-C/SIGTERM or when
     ``until(node)`` holds, 2 with one line on a parameter error.  ``body(node)``, when
-    given, replaces the spin loop (the replay publishes on its own schedule)."""
+    given, replaces the spin loop (the replay publishes on its own schedule);
+    ``on_exit(node)`` runs once the loop ended by ``until`` (e.g. to wait for delivery)."""
     import re
     import warnings
 
@@ -102,7 +105,8 @@ def run_node(cls, args=None, until: Callable | None = None, body: Callable | Non
         else:
             executor = make_executor()
             executor.add_node(node)
-            spin_until(executor, (lambda: until(node)) if until else (lambda: False))
+            if spin_until(executor, (lambda: until(node)) if until else (lambda: False)) and on_exit:
+                on_exit(node)
     except ScenarioError as err:
         print(f"{prog}: error: {err}", file=sys.stderr)
         return 2

@@ -23,7 +23,7 @@ def _on_signal(signum, frame):
 def _run(module: str) -> int:
     previous = {sig: signal.signal(sig, _on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        main = importlib.import_module(f"formation_ros.{module}").main
+        main = importlib.import_module(f"formation_ros.nodes.{module}").main
     except BaseException:
         if _interrupted:  # stopped while starting: nothing to clean up
             return 0
@@ -35,15 +35,15 @@ def _run(module: str) -> int:
 
 
 def agent() -> int:
-    return _run("agent_node")
+    return _run("agent")
 
 
 def simulator() -> int:
-    return _run("simulator_node")
+    return _run("simulator")
 
 
 def recorder() -> int:
-    return _run("recorder_node")
+    return _run("recorder")
 
 
 def replay() -> int:

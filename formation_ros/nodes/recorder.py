@@ -20,7 +20,6 @@ saying what was written.
 from __future__ import annotations
 
 import dataclasses
-import importlib
 import re
 import sys
 import time
@@ -29,35 +28,19 @@ from pathlib import Path
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from . import __version__
-from .bag import METADATA_NAME, SCENARIO_ATTACHMENT, BagError, BagWriter, publish_time_of, qos_yaml, stamp_field_first
-from .ros_params import declare_keys, read_values
-from .scenario import RECORDER_KEYS, SHARED_KEYS, ScenarioError, check_value
+from .. import __version__
+from ..core.schema import RECORDER_KEYS, RUN_KEYS, ScenarioError
+from ..recording.bag import (
+    METADATA_NAME, SCENARIO_ATTACHMENT, BagError, BagWriter, publish_time_of, qos_yaml, stamp_field_first,
+)
+from .interfaces import LATCHED_QOS, READY_TOPIC, formation_topics, message_class
+from .params import load_parameters
 
-__all__ = ["RecorderNode", "main", "formation_topics", "message_class"]
+__all__ = ["RecorderNode", "main", "REC_KEYS"]
 
-REC_KEYS = {**{k: SHARED_KEYS[k] for k in ("robots", "mode")}, **RECORDER_KEYS}
-REC_KEYS["robots"] = dataclasses.replace(SHARED_KEYS["robots"], default=[])  # optional here
+REC_KEYS = {**{k: RUN_KEYS[k] for k in ("robots", "mode")}, **RECORDER_KEYS}
+REC_KEYS["robots"] = dataclasses.replace(RUN_KEYS["robots"], default=[])  # optional here
 QOS_DEPTH = 100
-
-
-def formation_topics(robots) -> dict[str, str]:
-    """The topics a formation run publishes, with their types."""
-    out = {}
-    for r in robots:
-        out[f"/{r}/cmd_vel"] = "geometry_msgs/msg/Twist"
-        out[f"/{r}/odom"] = "nav_msgs/msg/Odometry"
-        out[f"/{r}/pose"] = "geometry_msgs/msg/PoseStamped"
-    out["/clock"] = "rosgraph_msgs/msg/Clock"
-    out["/rosout"] = "rcl_interfaces/msg/Log"
-    out["/parameter_events"] = "rcl_interfaces/msg/ParameterEvent"
-    return out
-
-
-def message_class(type_name: str):
-    """The Python class of ``pkg/msg/Type`` (what rosidl_runtime_py's get_message does)."""
-    pkg, _, name = type_name.split("/")
-    return getattr(importlib.import_module(f"{pkg}.msg"), name)
 
 
 def _profile_dict(qos) -> dict:
@@ -81,11 +64,7 @@ class RecorderNode(Node):
     def __init__(self, node_name: str = "recorder", scenario_text: str | None = None,
                  scenario_path: str = "", **kwargs):
         super().__init__(node_name, **kwargs)
-        declare_keys(self, REC_KEYS, read_only=True)
-        v = read_values(self, REC_KEYS)
-        for name, key in REC_KEYS.items():
-            v[name] = check_value(name, key, v.get(name, key.default if key.default is not None else ""))
-        self.values = v
+        v = load_parameters(self, REC_KEYS, read_only=True)
         self.pattern = re.compile(v["topic_pattern"]) if v["topic_pattern"] else None
         self.explicit = list(v["topics"])
         if not (self.pattern or self.explicit or v["robots"]):
@@ -109,7 +88,6 @@ class RecorderNode(Node):
         self.writer.flush()  # the header, scenario and metadata are on disk from the start
         self.subscriptions_by_topic: dict[str, object] = {}
         self._stamped: dict[str, bool] = {}
-        self.received = 0
         if not (self.pattern or self.explicit):
             for topic, type_name in formation_topics(v["robots"]).items():
                 self._subscribe(topic, type_name, None)
@@ -119,9 +97,7 @@ class RecorderNode(Node):
         self.create_timer(v["flush_period"], self.writer.flush)
         from std_msgs.msg import String
 
-        from .simulator_node import READY_QOS
-
-        self._ready_pub = self.create_publisher(String, "/recorder/ready", READY_QOS)
+        self._ready_pub = self.create_publisher(String, READY_TOPIC, LATCHED_QOS)
         self.announced = False
         self._ready_timer = self.create_timer(0.05, self._announce)
 
@@ -184,7 +160,6 @@ class RecorderNode(Node):
             offers = [_profile_dict(p.qos_profile) for p in self.get_publishers_info_by_topic(topic)]
             w.add_channel(topic, type_name, qos_yaml(offers))
         w.write(topic, data, log_time, publish_time_of(data, log_time) if self._stamped[topic] else log_time)
-        self.received += 1
 
     def close(self) -> str:
         """Finish the file; returns the line saying what was written."""
@@ -204,7 +179,7 @@ class RecorderNode(Node):
 
 def main(args=None) -> int:
     """Entry point of ``ros2 run formation_ros recorder``: records until SIGINT/SIGTERM."""
-    from .ros_main import run_node
+    from .process import run_node
 
     return run_node(RecorderNode, args)
 

@@ -1,6 +1,6 @@
 """Scores of a run from its arrays, and the paper's claims as PASS/FAIL.  numpy only, no ROS.
 
-Inputs are what :func:`formation_ros.simulation.simulate` returns (or what a recorded
+Inputs are what :func:`formation_ros.core.simulation.simulate` returns (or what a recorded
 run is turned into): ``times (T,)`` in s and control points ``(T, n, 2)`` in m.
 """
 from __future__ import annotations
@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .law import LawParams
+from .law import LawParams, control_point
 
 __all__ = ["RobotScore", "Report", "score", "score_poses", "LYAPUNOV_TOLERANCE"]
 
@@ -40,9 +40,6 @@ class Report:
     """Per-robot scores and the claims; ``to_dict()`` is the ``--json`` shape."""
 
     robots: tuple[RobotScore, ...]
-    min_clearance_bound: float
-    radius_tolerance: float
-    has_obstacles: bool
     claims: dict = field(default_factory=dict)
 
     @property
@@ -173,19 +170,16 @@ def score(times: np.ndarray, q: np.ndarray, names, law: LawParams,
             "text": "Corollary 1: every robot stayed on its side of the line through C and O"
                     + (f" (crossed: {', '.join(bad)})" if bad else ""),
         }
-    return Report(robots=tuple(robots), min_clearance_bound=min_clearance,
-                  radius_tolerance=radius_tolerance, has_obstacles=has_obs, claims=claims)
+    return Report(robots=tuple(robots), claims=claims)
 
 
 def score_poses(times: np.ndarray, poses: np.ndarray, names, scenario) -> Report:
-    """Score robot poses ``(T, n, 3)`` of a :class:`~formation_ros.scenario.Scenario`: the
+    """Score robot poses ``(T, n, 3)`` of a :class:`~formation_ros.core.scenario.Scenario`: the
     control points are computed with its offset ``d``, the bounds are its claims.
 
     Runs are scored at the odometry instants (once per control period in lock-step and
     headless, at ``odom_rate`` in real time), which is also what a recording holds, so a
     live run and its recording give the same numbers."""
-    from .law import control_point
-
     poses = np.asarray(poses, dtype=float)
     q = control_point(poses, scenario.law.control_point_offset)
     return score(times, q, names, scenario.law, scenario.min_clearance, scenario.radius_tolerance)

@@ -19,19 +19,20 @@ import yaml
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from .bag import BagContents, BagError, read_bag
-from .recorder_node import message_class
-from .scenario import Key, ScenarioError, check_value, _positive
+from ..core.schema import Key, ScenarioError, positive
+from ..recording.bag import BagContents, BagError, read_bag
+from .interfaces import CLOCK_QOS, CLOCK_TOPIC, message_class, ns_stamp
+from .params import load_parameters
 
 __all__ = ["Replayer", "ReplayNode", "offered_qos", "main"]
 
 REPLAY_KEYS = {
     "bag": Key("string", "", None, "", "the MCAP file to replay", "a file written by the recorder"),
-    "rate": Key("float", 1.0, _positive, "", "playback speed: 2.0 plays twice as fast", "> 0"),
+    "rate": Key("float", 1.0, positive, "", "playback speed: 2.0 plays twice as fast", "> 0"),
     "loop": Key("bool", False, None, "", "start again at the end", "true or false"),
     "topics": Key("string_list", [], None, "", "only these topics (default: all)", "topic names"),
     "clock": Key("bool", False, None, "", "publish /clock from the bag's time", "true or false"),
-    "clock_rate": Key("float", 100.0, _positive, "Hz", "how often /clock is published", "> 0"),
+    "clock_rate": Key("float", 100.0, positive, "Hz", "how often /clock is published", "> 0"),
     "wait": Key("float", 2.0, lambda x: None if x >= 0 else "must be >= 0", "s",
                 "wait up to this long for a subscriber on every topic before playing", ">= 0"),
 }
@@ -84,7 +85,7 @@ class Replayer:
         if clock:
             from rosgraph_msgs.msg import Clock
 
-            self.clock_pub = node.create_publisher(Clock, "/clock", QoSProfile(depth=10))
+            self.clock_pub = node.create_publisher(Clock, CLOCK_TOPIC, CLOCK_QOS)
         self.published = 0
 
     @property
@@ -109,9 +110,7 @@ class Replayer:
     def _publish_clock(self, bag_ns: int) -> None:
         from rosgraph_msgs.msg import Clock
 
-        msg = Clock()
-        msg.clock.sec, msg.clock.nanosec = divmod(int(bag_ns), 1_000_000_000)
-        self.clock_pub.publish(msg)
+        self.clock_pub.publish(Clock(clock=ns_stamp(bag_ns)))
 
     def play(self, ok: Callable[[], bool] = lambda: True, progress: Callable | None = None) -> bool:
         """One pass with the recorded timing; returns False when ``ok()`` turned false."""
@@ -145,8 +144,8 @@ class Replayer:
 
     def delivered(self, timeout: float = 3.0) -> bool:
         """Wait until every subscriber acknowledged every message (see
-        :func:`~formation_ros.ros_main.wait_delivered`)."""
-        from .ros_main import wait_delivered
+        :func:`~formation_ros.nodes.process.wait_delivered`)."""
+        from .process import wait_delivered
 
         return wait_delivered(list(self.publishers.values()) + ([self.clock_pub] if self.clock_pub else []),
                               timeout)
@@ -157,13 +156,8 @@ class ReplayNode(Node):
     ``topics``, ``clock``, ``clock_rate``, ``wait``."""
 
     def __init__(self, node_name: str = "replay", **kwargs):
-        from .ros_params import declare_keys, read_values
-
         super().__init__(node_name, **kwargs)
-        declare_keys(self, REPLAY_KEYS, read_only=True)
-        v = read_values(self, REPLAY_KEYS)
-        for name, key in REPLAY_KEYS.items():
-            v[name] = check_value(name, key, v.get(name, key.default))
+        v = load_parameters(self, REPLAY_KEYS, read_only=True)
         if not v["bag"]:
             raise ScenarioError("bag", "is required (the MCAP file to replay)")
         try:
@@ -189,7 +183,7 @@ def _play(node: ReplayNode) -> None:
 def main(args=None) -> int:
     """Entry point of ``ros2 run formation_ros replay``: plays the bag (looping if asked),
     then exits; Ctrl-C/SIGTERM stop it cleanly."""
-    from .ros_main import run_node
+    from .process import run_node
 
     return run_node(ReplayNode, args, body=_play)
 

@@ -1,0 +1,68 @@
+"""Simulated unicycles: poses, held commands, exact integration and the logs of a run.
+What the simulator node wraps (in both modes) and what its trajectory file holds.
+No ROS import.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .unicycle import integrate_arc, integrate_period
+
+__all__ = ["Fleet"]
+
+
+class Fleet:
+    """``n`` robots with poses ``(n, 3)`` (m, m, rad) and held commands ``(n, 2)`` (v, w).
+
+    Two logs: every integration sample (``times``/``poses`` of :meth:`trajectory`), and
+    the odometry stream as any subscriber sees it (:meth:`log_odometry`,
+    :meth:`odometry`), on which runs are scored.
+    """
+
+    def __init__(self, poses0, dt: float, substeps: int):
+        self.poses = np.array(poses0, dtype=float).reshape(-1, 3)
+        self.n = self.poses.shape[0]
+        self.cmd = np.zeros((self.n, 2))
+        self.dt = dt
+        self.substeps = substeps
+        self.t = 0.0
+        self._times = [0.0]
+        self._hist = [self.poses.copy()]
+        self._odom_stamps: list[int] = []
+        self._odom_poses: list[np.ndarray] = []
+
+    def advance_period(self) -> None:
+        """One control period (``substeps`` exact arcs from the held commands), lock-step:
+        the samples' times are ``k dt``."""
+        period = integrate_period(self.poses, self.cmd[:, 0].copy(), self.cmd[:, 1].copy(),
+                                  self.dt, self.substeps)
+        self.poses = period[-1]
+        self._hist.extend(period)
+        self._times.extend(self.dt * np.arange(len(self._times), len(self._times) + self.substeps))
+
+    def advance(self, dt: float) -> None:
+        """``dt`` seconds along the arcs of the held commands (real time)."""
+        self.poses = integrate_arc(self.poses, self.cmd[:, 0], self.cmd[:, 1], dt)
+        self.t += dt
+        self._times.append(self.t)
+        self._hist.append(self.poses)
+
+    def stop(self, which=slice(None)) -> None:
+        """Zero the held command of ``which`` robots (all by default)."""
+        self.cmd[which] = 0.0
+
+    def log_odometry(self, stamp_ns: int) -> None:
+        """Record the poses published with stamp ``stamp_ns`` (a repeated stamp is the same sample)."""
+        if not self._odom_stamps or stamp_ns != self._odom_stamps[-1]:
+            self._odom_stamps.append(stamp_ns)
+            self._odom_poses.append(self.poses.copy())
+
+    def trajectory(self) -> tuple[np.ndarray, np.ndarray]:
+        """``times (T,)`` s and ``poses (T, n, 3)`` at every integration sample so far."""
+        return np.array(self._times, dtype=float), np.stack(self._hist)
+
+    def odometry(self) -> tuple[np.ndarray, np.ndarray]:
+        """The published odometry stream: ``times (K,)`` s from the first stamp, ``poses (K, n, 3)``."""
+        stamps = np.array(self._odom_stamps, dtype=np.int64)
+        times = (stamps - stamps[0]) * 1e-9 if len(stamps) else np.zeros(0)
+        return times, np.array(self._odom_poses).reshape(-1, self.n, 3)

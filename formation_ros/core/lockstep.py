@@ -1,0 +1,110 @@
+"""Lock-step bookkeeping and start gating, pure: who answered this step, who is absent,
+when to resend a step and when to stop waiting.  Times are monotonic seconds given by the
+caller, so every rule is tested without DDS or a clock.  No ROS import.
+"""
+from __future__ import annotations
+
+import math
+
+__all__ = ["StepBook", "StartGate", "RESEND_AFTER"]
+
+#: Wall time (s) after which a step's odometry is sent again to the agents that have not
+#: answered (they answer each stamp once), in case it went out before they matched.
+RESEND_AFTER = 0.5
+
+
+class StepBook:
+    """One lock-step step at a time for ``n`` robots.
+
+    :meth:`begin` opens a step; :meth:`answer` records robot ``i``'s command and says
+    when every awaited robot has answered; :meth:`overdue` gives up on the robots still
+    silent after ``step_timeout`` (they become *absent*: stopped for the step and not
+    waited for again until they answer); :meth:`to_resend` says who should get the step's
+    odometry again.
+    """
+
+    def __init__(self, n: int, step_timeout: float, resend_after: float = RESEND_AFTER):
+        self.n = n
+        self.step_timeout = step_timeout
+        self.resend_after = resend_after
+        self.answered = [False] * n
+        self.absent: set[int] = set()
+        self.pending = n  # answers still awaited this step
+        self.opened_at = -math.inf
+        self.sent_at = -math.inf
+
+    def begin(self, now: float) -> None:
+        """A new step: nobody has answered; the absent are not awaited."""
+        self.answered = [False] * self.n
+        self.pending = self.n - len(self.absent)
+        self.opened_at = self.sent_at = now
+
+    def answer(self, i: int) -> tuple[bool, bool]:
+        """Robot ``i`` answered: ``(first answer this step, it was absent until now)``.
+
+        A returning absent robot is awaited again from the next step on."""
+        if self.answered[i]:
+            return False, False
+        self.answered[i] = True
+        if i in self.absent:
+            self.absent.discard(i)
+            return True, True
+        self.pending -= 1
+        return True, False
+
+    @property
+    def complete(self) -> bool:
+        """Every awaited robot has answered this step."""
+        return self.pending <= 0
+
+    def waiting(self) -> list[int]:
+        """Robots awaited this step that have not answered."""
+        return [j for j in range(self.n) if not self.answered[j] and j not in self.absent]
+
+    def overdue(self, now: float) -> list[int]:
+        """The awaited robots still silent ``step_timeout`` after the step opened: they are
+        now absent (the caller stops them for this step).  Empty while within time."""
+        waiting = self.waiting()
+        if not waiting or now - self.opened_at <= self.step_timeout:
+            return []
+        self.absent.update(waiting)
+        self.pending = 0
+        return waiting
+
+    def to_resend(self, now: float) -> list[int]:
+        """The awaited robots to send the step's odometry again (every ``resend_after`` s)."""
+        waiting = self.waiting()
+        if not waiting or now - self.sent_at <= self.resend_after:
+            return []
+        self.sent_at = now
+        return waiting
+
+
+class StartGate:
+    """When a run may start: once nothing is missing and nothing holds it, or once
+    ``timeout`` s have passed since ``created`` (then with the reasons, to warn)."""
+
+    def __init__(self, created: float, timeout: float):
+        self.created = created
+        self.timeout = timeout
+        self.started_at: float | None = None
+
+    @property
+    def started(self) -> bool:
+        return self.started_at is not None
+
+    def check(self, now: float, missing: list[str], holding: bool) -> tuple[bool, list[str]]:
+        """``(start now or already started, warnings)``: ``missing`` are the robots whose
+        agent is not matched yet, ``holding`` whether a recorder is still getting ready."""
+        if self.started:
+            return True, []
+        if (missing or holding) and now - self.created < self.timeout:
+            return False, []
+        warnings = []
+        if missing:
+            warnings.append(f"starting without agents for {', '.join(missing)} "
+                            f"(not matched in {self.timeout:g} s)")
+        if holding:
+            warnings.append(f"starting without the recorder (not ready in {self.timeout:g} s)")
+        self.started_at = now
+        return True, warnings

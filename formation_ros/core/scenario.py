@@ -1,0 +1,167 @@
+"""Scenario files: one ROS 2 parameters YAML file describes a whole run.  No ROS import.
+
+Layout (the same file serves ``ros2 run ... --ros-args --params-file``)::
+
+    /**:                      # what every node shares
+      ros__parameters:
+        target: [0.0, 0.0]
+        circle_radius: 0.1
+        obstacles: {x: [2.0], y: [0.0], radius: [0.3]}
+        ...
+    simulator:                # the simulator node's own part
+      ros__parameters:
+        simulation_rate: 200.0
+        initial_poses: {robot_0: [4.0, 1.0, 3.14], ...}
+
+Nested maps are flattened to dotted names (``obstacles.x``), as ROS 2 does.  Every key,
+its unit, default and valid range is in :mod:`formation_ros.core.schema`, which also
+holds the checks; a :class:`Scenario` keeps the validated values once and derives the
+rest from them.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from .law import LawParams
+from .schema import (
+    RECORDER_KEYS, SHARED_KEYS, SIMULATOR_KEYS, SIMULATOR_NODE_KEYS, ScenarioError, apply_rules, flatten,
+    law_from_valid, read_keys, pose_key_of, rule_obstacle_off_target_circle, rule_obstacles, rule_poses,
+    rule_robot_names,
+)
+
+__all__ = ["Robot", "Scenario", "load_scenario", "parse_scenario", "SHARED", "SIMULATOR", "RECORDER"]
+
+SHARED = "/**"
+SIMULATOR = "simulator"
+RECORDER = "recorder"
+#: Every key a scenario file's simulator section may hold.
+SIMULATOR_SECTION_KEYS = {**SIMULATOR_KEYS, **SIMULATOR_NODE_KEYS}
+
+
+@dataclass(frozen=True)
+class Robot:
+    """A robot of the scenario: its name (namespace) and start pose (m, m, rad)."""
+
+    name: str
+    pose: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated run: the validated values of each section, once (``shared``,
+    ``simulator``, ``recorder``: flat dotted names), the law built from them, and the
+    file's text and path.  Rates in Hz, times in s, lengths in m.  Change a value with
+    :meth:`with_values`, which validates again."""
+
+    law: LawParams
+    shared: Mapping[str, Any]
+    simulator: Mapping[str, Any]
+    recorder: Mapping[str, Any]
+    text: str = ""
+    path: str = ""
+
+    # -- derived ---------------------------------------------------------------------
+    @property
+    def names(self) -> list[str]:
+        return list(self.shared["robots"])
+
+    @property
+    def robots(self) -> tuple[Robot, ...]:
+        return tuple(Robot(r, self.simulator[f"initial_poses.{r}"]) for r in self.names)
+
+    @property
+    def initial_poses(self) -> np.ndarray:
+        """``(n, 3)`` start poses."""
+        return np.array([self.simulator[f"initial_poses.{r}"] for r in self.names], dtype=float).reshape(-1, 3)
+
+    control_rate = property(lambda self: self.shared["control_rate"])
+    duration = property(lambda self: self.shared["duration"])
+    odom_timeout = property(lambda self: self.shared["odom_timeout"])
+    mode = property(lambda self: self.shared["mode"])
+    min_clearance = property(lambda self: self.shared["claims.min_clearance"])
+    radius_tolerance = property(lambda self: self.shared["claims.radius_tolerance"])
+    simulation_rate = property(lambda self: self.simulator["simulation_rate"])
+    cmd_timeout = property(lambda self: self.simulator["cmd_timeout"])
+
+    @property
+    def substeps(self) -> int:
+        """Integration steps per control period."""
+        return int(round(self.simulation_rate / self.control_rate))
+
+    @property
+    def control_steps(self) -> int:
+        """Number of control periods in ``duration``."""
+        return int(round(self.duration * self.control_rate))
+
+    def with_values(self, **shared) -> "Scenario":
+        """The same scenario with some shared values changed (e.g. ``duration``), checked
+        by the same validator as a file."""
+        doc = {SHARED: {"ros__parameters": {**self.shared, **shared}},
+               SIMULATOR: {"ros__parameters": dict(self.simulator)},
+               RECORDER: {"ros__parameters": dict(self.recorder)}}
+        return parse_scenario(_plain(doc), text=self.text, path=self.path)
+
+
+def _plain(doc):
+    """Tuples back to lists (what a YAML file holds)."""
+    if isinstance(doc, Mapping):
+        return {k: _plain(v) for k, v in doc.items()}
+    if isinstance(doc, tuple):
+        return list(doc)
+    return doc
+
+
+def _simulator_field(name: str) -> str:
+    return f"{SIMULATOR}.{name}"
+
+
+def parse_scenario(doc: Any, text: str = "", path: str = "") -> Scenario:
+    """Validate a parsed parameters file (the YAML mapping) and build a :class:`Scenario`."""
+    if not isinstance(doc, Mapping):
+        raise ScenarioError("(file)", "must be a ROS 2 parameters file: a mapping of node names")
+    sections: dict[str, dict[str, Any]] = {}
+    for node, body in doc.items():
+        if node not in (SHARED, SIMULATOR, RECORDER):
+            raise ScenarioError(str(node), f"unknown section (expected '{SHARED}', '{SIMULATOR}' or '{RECORDER}')")
+        if not isinstance(body, Mapping) or set(body) != {"ros__parameters"} \
+                or not isinstance(body["ros__parameters"], Mapping):
+            raise ScenarioError(str(node), "must hold exactly one mapping 'ros__parameters:'")
+        sections[node] = flatten(body["ros__parameters"])
+    if SHARED not in sections:
+        raise ScenarioError(SHARED, "section is required (what every node shares)")
+    shared = read_keys(sections[SHARED], SHARED_KEYS, "")
+    apply_rules(shared, skip=(rule_poses,))  # the law and the names, before the other sections
+    sim = read_keys(sections.get(SIMULATOR, {}), SIMULATOR_SECTION_KEYS, SIMULATOR,
+                    extra=pose_key_of(shared["robots"]))
+    recorder = read_keys(sections.get(RECORDER, {}), RECORDER_KEYS, RECORDER)
+    apply_rules({**shared, **sim}, _simulator_field,
+                skip=(rule_obstacles, rule_obstacle_off_target_circle, rule_robot_names))
+    if not text:  # a scenario built in memory still travels inside recordings as YAML
+        import yaml
+
+        text = yaml.safe_dump(_plain(doc), sort_keys=False)
+    return Scenario(law=law_from_valid(shared), shared=shared, simulator=sim, recorder=recorder,
+                    text=text, path=path)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file.  Raises :class:`ScenarioError` on any problem."""
+    import yaml  # PyYAML comes with rclpy; imported here so the law needs only numpy
+
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except OSError as err:
+        raise ScenarioError(str(p), f"cannot read the file ({err.strerror or err})") from None
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        where = f"line {mark.line + 1}" if mark is not None else "YAML"
+        problem = getattr(err, "problem", None) or str(err).splitlines()[0]
+        raise ScenarioError(f"{p}:{where}", f"not valid YAML ({problem})") from None
+    return parse_scenario(doc, text=text, path=str(p))

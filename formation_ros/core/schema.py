@@ -1,0 +1,414 @@
+"""Every parameter of a scenario file and of the nodes, and the one path that checks them.
+
+A :class:`Key` is one parameter: its type, default (``None`` = required), unit, meaning,
+range and the function that says why a value is refused.  The tables below are the
+README's scenario reference; :func:`validate` checks a flat mapping of values against a
+table and then every cross-field rule (:data:`RULES`) whose fields the table has.  A
+scenario file (:func:`formation_ros.core.scenario.parse_scenario`) and a node's declared
+parameters (:mod:`formation_ros.nodes.params`) go through that same function, so
+``ros2 run formation_ros simulator`` refuses what ``formation-ros simulate`` refuses.
+
+Tables, by who reads them:
+
+- :data:`LAW_KEYS` (the law), :data:`RUN_KEYS` (robots, rates, duration, mode, claims):
+  the pure core;
+- :data:`SIMULATOR_KEYS`: the simulated robots (pure: the headless simulation reads them
+  too);
+- :data:`NODE_KEYS`, :data:`SIMULATOR_NODE_KEYS`, :data:`RECORDER_KEYS`: settings only the
+  ROS side reads (domain, start gating, trajectory file, the recorder).  They are still
+  listed here so that a scenario file is checked whole, on a machine without ROS.
+
+Bad input raises :class:`ScenarioError` (a ``ValueError``) whose message is one line
+naming the field and the reason (DESIGN.md section 2).  No ROS import here.
+"""
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from .law import LawParams, control_point
+
+__all__ = [
+    "ScenarioError", "Key", "MODES",
+    "LAW_KEYS", "RUN_KEYS", "SHARED_KEYS", "SIMULATOR_KEYS", "NODE_KEYS", "SIMULATOR_NODE_KEYS",
+    "RECORDER_KEYS", "POSE_KEY", "AGENT_KEYS", "SIMULATOR_NODE_PARAMS",
+    "flatten", "check_value", "read_keys", "apply_rules", "validate", "pose_key_of", "law_params_from", "substeps_of", "positive", "nonnegative",
+]
+
+NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
+MODES = ("lockstep", "realtime")
+
+
+class ScenarioError(ValueError):
+    """Invalid scenario or parameter: ``str(err)`` is ``"<field>: <reason>"``, one line."""
+
+    def __init__(self, field: str, reason: str):
+        self.field = field
+        self.reason = reason
+        super().__init__(f"{field}: {reason}")
+
+
+@dataclass(frozen=True)
+class Key:
+    """One parameter: its type, default (``None`` = required), unit, meaning and range;
+    ``refuse(value)`` returns why a (well-typed, finite) value is refused, or ``None``."""
+
+    kind: str  # "float", "int", "bool", "float_list", "point", "pose", "string_list", "string"
+    default: Any
+    refuse: Callable[[Any], str | None] | None
+    unit: str
+    doc: str
+    range: str = ""
+
+
+def positive(x):
+    return None if x > 0 else "must be > 0"
+
+
+def nonnegative(x):
+    return None if x >= 0 else "must be >= 0"
+
+
+def _mode(x):
+    return None if x in MODES else f"must be one of {', '.join(MODES)}"
+
+
+def _domain_id(x):
+    return None if x == -1 or 0 <= x <= 232 else "must be -1 or a ROS domain id from 0 to 232"
+
+
+def _compression(x):
+    return None if x in ("zstd", "lz4", "none") else "must be zstd, lz4 or none"
+
+
+def _regex(x):
+    try:
+        re.compile(x)
+    except re.error as err:
+        return f"is not a valid regular expression ({err})"
+    return None
+
+
+def _nonzero(x):
+    return None if x != 0 else "must be nonzero (the control point must be off the wheel axis)"
+
+
+def _at_least_one(x):
+    return None if x >= 1 else "must be >= 1"
+
+
+LAW_KEYS: dict[str, Key] = {
+    "target": Key("point", None, None, "m", "target C = [x, y], centre of the circle to surround", "finite"),
+    "circle_radius": Key("float", None, positive, "m", "radius l of the circle around the target", "> 0"),
+    "obstacles.x": Key("float_list", [], None, "m", "x of each obstacle circle's centre O", "finite"),
+    "obstacles.y": Key("float_list", [], None, "m", "y of each obstacle circle's centre O", "finite"),
+    "obstacles.radius": Key("float_list", [], nonnegative, "m",
+                            "radius r of each obstacle circle (inflate it by the body radius and abs(d))", ">= 0"),
+    "k_a": Key("float", 1.0, positive, "1/(m^2 s)", "gain of the attractive term (eq. 12)", "> 0"),
+    "k_nu": Key("float", 1.0, positive, "1/(m s)", "gain of the regulator nu (eq. 29)", "> 0"),
+    "control_point_offset": Key("float", 0.1, _nonzero, "m",
+                                "offset d of the control point along the robot's axis (eq. 3)", "!= 0"),
+    "u_max": Key("float", 1.0, positive, "m/s", "limit on the control point speed norm(u)", "> 0"),
+    "v_max": Key("float", 1.0, positive, "m/s", "limit on the linear velocity abs(v)", "> 0"),
+    "w_max": Key("float", 5.0, positive, "rad/s", "limit on the angular velocity abs(w)", "> 0"),
+    "distance_epsilon": Key("float", 1e-6, positive, "m",
+                            "lower clamp on the obstacle distance delta (eq. 26)", "> 0"),
+}
+
+RUN_KEYS: dict[str, Key] = {
+    "control_rate": Key("float", 50.0, positive, "Hz", "rate at which agents compute commands", "> 0"),
+    "odom_timeout": Key("float", 0.5, positive, "s",
+                        "an agent with no odometry for this long commands zero and waits", "> 0"),
+    "mode": Key("string", "lockstep", _mode, "",
+                "lockstep: simulated time, the simulator waits for every agent each step; "
+                "realtime: wall-clock timers, as on real robots", "lockstep or realtime"),
+    "robots": Key("string_list", None, None, "", "names of the robots (one agent and namespace each)",
+                  "unique ROS names, at least one"),
+    "duration": Key("float", None, positive, "s", "length of a run", "> 0"),
+    "claims.min_clearance": Key("float", 0.0, nonnegative, "m",
+                                "clearance to every obstacle circle a run must keep (paper: 0.20)", ">= 0"),
+    "claims.radius_tolerance": Key("float", 1e-3, positive, "m",
+                                   "a robot has converged once its radius error stays below this", "> 0"),
+}
+
+#: ROS-only settings of the shared section.
+NODE_KEYS: dict[str, Key] = {
+    "domain_id": Key("int", -1, _domain_id, "", "ROS domain of `formation-ros run`; -1: ROS_DOMAIN_ID or 0",
+                     "-1 or 0 to 232"),
+}
+
+#: The shared section (``/**``) of a scenario file.
+SHARED_KEYS: dict[str, Key] = {**LAW_KEYS, **RUN_KEYS, **NODE_KEYS}
+
+POSE_KEY = Key("pose", None, None, "m, m, rad", "start pose [x, y, theta] of each robot in robots", "finite")
+
+SIMULATOR_KEYS: dict[str, Key] = {
+    "simulation_rate": Key("float", 200.0, positive, "Hz",
+                           "integration rate; an integer multiple of control_rate", "> 0"),
+    "cmd_timeout": Key("float", 0.5, positive, "s",
+                       "realtime: a robot whose last command is older than this stops", "> 0"),
+    "odom_rate": Key("float", 50.0, positive, "Hz",
+                     "realtime: rate of each robot's odometry (lockstep: once per step)", "> 0"),
+    "step_timeout": Key("float", 5.0, positive, "s",
+                        "lockstep: wall time to wait for an agent's command before the step "
+                        "proceeds with that robot stopped", "> 0"),
+    "initial_poses.<robot>": POSE_KEY,
+}
+
+#: ROS-only settings of the simulator section.
+SIMULATOR_NODE_KEYS: dict[str, Key] = {
+    "wait_subscribers": Key("int", 1, _at_least_one, "",
+                            "the run starts once each robot's odom has this many subscriptions "
+                            "(2 with a recorder)", ">= 1"),
+    "wait_for_recorder": Key("bool", False, None, "",
+                             "hold the start until a recorder announces on /recorder/ready that it "
+                             "has matched every topic", "true or false"),
+    "trajectory_file": Key("string", "", None, "",
+                           "if set, the simulator writes the run's times and poses there (.npz) when it ends",
+                           "a writable path or empty"),
+}
+
+RECORDER_KEYS: dict[str, Key] = {
+    "output": Key("string", "formation.mcap", None, "", "the MCAP file to write", "a writable path"),
+    "topics": Key("string_list", [], None, "",
+                  "topics to record instead of the scenario's (types from the ROS graph)", "topic names"),
+    "topic_pattern": Key("string", "", _regex, "",
+                         "record every topic whose name matches this regular expression", "a Python regex"),
+    "scenario_file": Key("string", "", None, "",
+                         "scenario file stored inside the recording (the run's own by default)", "a path"),
+    "chunk_size": Key("int", 1048576, lambda x: None if x > 0 else "must be > 0", "bytes",
+                      "uncompressed size at which a chunk is closed", "> 0"),
+    "flush_period": Key("float", 1.0, positive, "s",
+                        "the open chunk is closed and written at least this often (what a SIGKILL can lose)",
+                        "> 0"),
+    "compression": Key("string", "zstd", _compression, "", "chunk compression", "zstd, lz4 or none"),
+}
+
+#: What an agent node declares: the law and its own timing.
+AGENT_KEYS: dict[str, Key] = {**LAW_KEYS, **{k: RUN_KEYS[k] for k in ("control_rate", "odom_timeout", "mode")}}
+
+#: What the simulator node declares (besides one ``initial_poses.<robot>`` per robot): the
+#: run, the simulated robots, and the obstacles with the offset d, so that it refuses a
+#: robot whose control point starts inside an obstacle as a scenario file does.
+SIMULATOR_NODE_PARAMS: dict[str, Key] = {
+    **{k: RUN_KEYS[k] for k in ("robots", "control_rate", "duration", "mode")},
+    **{k: LAW_KEYS[k] for k in ("obstacles.x", "obstacles.y", "obstacles.radius", "control_point_offset")},
+    **{k: v for k, v in SIMULATOR_KEYS.items() if "<" not in k},
+    **SIMULATOR_NODE_KEYS,
+}
+
+
+def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Flatten nested maps to dotted names, as ROS 2 reads a parameters file."""
+    out: dict[str, Any] = {}
+    for k, v in tree.items():
+        name = f"{prefix}{k}"
+        if isinstance(v, Mapping):
+            out.update(flatten(v, name + "."))
+        else:
+            out[name] = v
+    return out
+
+
+def check_value(name: str, key: Key, value: Any) -> Any:
+    """Type-check and range-check one value; return it in its canonical Python type."""
+    kind = key.kind
+
+    def number(x, where):
+        if isinstance(x, bool) or not isinstance(x, (int, float)):
+            raise ScenarioError(where, f"must be a number (got {x!r})")
+        if not isinstance(x, float):
+            raise ScenarioError(
+                where, f"must be written as a floating-point number, e.g. {x}.0 "
+                "(ROS 2 parameters are typed)")
+        if not math.isfinite(x):
+            raise ScenarioError(where, f"must be finite (got {x})")
+        if key.refuse is not None:
+            reason = key.refuse(x)
+            if reason:
+                raise ScenarioError(where, f"{reason} (got {x})")
+        return float(x)
+
+    if kind == "float":
+        return number(value, name)
+    if kind == "bool":
+        if not isinstance(value, bool):
+            raise ScenarioError(name, f"must be true or false (got {value!r})")
+        return value
+    if kind == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ScenarioError(name, f"must be an integer (got {value!r})")
+        reason = key.refuse(value) if key.refuse else None
+        if reason:
+            raise ScenarioError(name, f"{reason} (got {value})")
+        return value
+    if kind in ("float_list", "point", "pose"):
+        if not isinstance(value, (list, tuple)):
+            raise ScenarioError(name, f"must be a list of numbers (got {value!r})")
+        want = {"point": 2, "pose": 3}.get(kind)
+        if want is not None and len(value) != want:
+            raise ScenarioError(name, f"must have {want} numbers (got {len(value)})")
+        return tuple(number(x, f"{name}[{i}]") for i, x in enumerate(value))
+    if kind == "string_list":
+        if not isinstance(value, (list, tuple)) or not all(isinstance(x, str) for x in value):
+            raise ScenarioError(name, f"must be a list of strings (got {value!r})")
+        return tuple(value)
+    if kind == "string":
+        if not isinstance(value, str):
+            raise ScenarioError(name, f"must be a string (got {value!r})")
+        reason = key.refuse(value) if key.refuse else None
+        if reason:
+            raise ScenarioError(name, f"{reason} (got {value!r})")
+        return value
+    raise AssertionError(kind)  # pragma: no cover - table is static
+
+
+def pose_key_of(names) -> Callable[[str], Key | None]:
+    """``initial_poses.<robot>`` for the robots ``names``."""
+    names = set(names or ())
+
+    def of(name: str) -> Key | None:
+        if name.startswith("initial_poses.") and name[len("initial_poses."):] in names:
+            return POSE_KEY
+        return None
+
+    return of
+
+
+def read_keys(values: Mapping[str, Any], keys: Mapping[str, Key], section: str = "",
+              extra: Callable[[str], Key | None] = lambda k: None, required: bool = True) -> dict[str, Any]:
+    """Check every value against ``keys`` (unknown names refused, named ``section.name``);
+    fill defaults; a missing required key is refused when ``required``."""
+    out: dict[str, Any] = {}
+    for name, value in values.items():
+        key = keys.get(name) or extra(name)
+        if key is None:
+            raise ScenarioError(f"{section}.{name}" if section else name, "unknown key")
+        out[name] = check_value(name, key, value)
+    for name, key in keys.items():
+        if "<" in name or name in out:
+            continue
+        if key.default is None:
+            if required:
+                raise ScenarioError(name, "is required")
+            continue
+        out[name] = key.default if not isinstance(key.default, list) else tuple(key.default)
+    return out
+
+
+# -- cross-field rules ---------------------------------------------------------------------
+# Each rule names the fields it needs; validate() applies those whose fields are all there.
+# ``where(name)`` is how a field is named in the error (a file prefixes its section).
+
+def rule_obstacles(v, where) -> None:
+    ox, oy, orad = v["obstacles.x"], v["obstacles.y"], v["obstacles.radius"]
+    if not len(ox) == len(oy) == len(orad):
+        raise ScenarioError(
+            "obstacles", f"x, y and radius must have the same length (got {len(ox)}, {len(oy)}, {len(orad)})")
+
+
+def rule_obstacle_off_target_circle(v, where) -> None:
+    target, l = np.array(v["target"]), v["circle_radius"]
+    for j, (x, y, r) in enumerate(zip(v["obstacles.x"], v["obstacles.y"], v["obstacles.radius"])):
+        gap = float(np.hypot(x - target[0], y - target[1])) - r
+        if gap <= l:
+            raise ScenarioError(
+                f"obstacles[{j}]",
+                f"obstacle circle reaches the target circle (|O - C| - r = {gap:.6g} m <= circle_radius {l:g} m)")
+
+
+def rule_robot_names(v, where) -> None:
+    names = v["robots"]
+    if not names:
+        raise ScenarioError("robots", "must name at least one robot")
+    seen: set[str] = set()
+    for name in names:
+        if not NAME_RE.match(name):
+            raise ScenarioError("robots", f"{name!r} is not a valid ROS name (letters, digits, _; starts with a letter)")
+        if name in seen:
+            raise ScenarioError("robots", f"two robots share the name {name!r}")
+        seen.add(name)
+
+
+def substeps_of(simulation_rate: float, control_rate: float, field: str = "simulation_rate") -> int:
+    """Integration steps per control period; refused unless a whole number >= 1."""
+    ratio = simulation_rate / control_rate
+    if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+        raise ScenarioError(
+            field,
+            f"must be an integer multiple of control_rate ({simulation_rate:g} / {control_rate:g} = {ratio:g})")
+    return int(round(ratio))
+
+
+def rule_substeps(v, where) -> None:
+    substeps_of(v["simulation_rate"], v["control_rate"], where("simulation_rate"))
+
+
+def rule_poses(v, where) -> None:
+    names = v["robots"]
+    for name in names:
+        if f"initial_poses.{name}" not in v:
+            raise ScenarioError(where(f"initial_poses.{name}"), "is required for every robot")
+    poses = np.array([v[f"initial_poses.{r}"] for r in names], dtype=float).reshape(-1, 3)
+    q0 = control_point(poses, v["control_point_offset"])
+    for i, name in enumerate(names):
+        for j, (x, y, rad) in enumerate(zip(v["obstacles.x"], v["obstacles.y"], v["obstacles.radius"])):
+            dist = float(np.hypot(q0[i, 0] - x, q0[i, 1] - y))
+            if dist <= rad:
+                raise ScenarioError(
+                    where(f"initial_poses.{name}"),
+                    f"control point starts inside obstacle {j} ({dist:.6g} m from its centre, radius {rad:g} m)")
+
+
+_OBSTACLES = ("obstacles.x", "obstacles.y", "obstacles.radius")
+#: ``(fields it needs, rule)``, in the order they are applied.
+RULES: tuple[tuple[tuple[str, ...], Callable], ...] = (
+    (_OBSTACLES, rule_obstacles),
+    (_OBSTACLES + ("target", "circle_radius"), rule_obstacle_off_target_circle),
+    (("robots",), rule_robot_names),
+    (("simulation_rate", "control_rate"), rule_substeps),
+    (_OBSTACLES + ("robots", "control_point_offset"), rule_poses),
+)
+
+
+def apply_rules(v: Mapping[str, Any], where: Callable[[str], str] = lambda name: name,
+                skip: tuple = ()) -> None:
+    """Every cross-field rule whose fields ``v`` has (``skip``: rules already applied)."""
+    for needs, rule in RULES:
+        if rule not in skip and all(k in v for k in needs):
+            rule(v, where)
+
+
+def validate(values: Mapping[str, Any], keys: Mapping[str, Key], where: Callable[[str], str] = lambda n: n,
+             required: bool = True) -> dict[str, Any]:
+    """The one path for a node's parameters: every value checked against ``keys`` (plus
+    ``initial_poses.<robot>`` for the listed robots), defaults filled, then every
+    cross-field rule those keys allow.  Returns the validated values."""
+    v = read_keys(values, keys, extra=pose_key_of(values.get("robots")), required=required)
+    apply_rules(v, where)
+    return v
+
+
+def law_params_from(values: Mapping[str, Any]) -> LawParams:
+    """Validate the law's parameters (flat dotted names) and build :class:`LawParams`.
+
+    Used by scenario files and by the agent node for live parameter changes, so both
+    refuse the same things with the same messages.
+    """
+    v = validate({k: values[k] for k in LAW_KEYS if k in values}, LAW_KEYS)
+    return law_from_valid(v)
+
+
+def law_from_valid(v: Mapping[str, Any]) -> LawParams:
+    """:class:`LawParams` from values :func:`validate` has already checked."""
+    centers = np.array([v["obstacles.x"], v["obstacles.y"]], dtype=float).T.reshape(-1, 2)
+    return LawParams(
+        target=np.array(v["target"]), circle_radius=v["circle_radius"], obstacle_centers=centers,
+        obstacle_radii=np.array(v["obstacles.radius"], dtype=float),
+        k_a=v["k_a"], k_nu=v["k_nu"], control_point_offset=v["control_point_offset"],
+        u_max=v["u_max"], v_max=v["v_max"], w_max=v["w_max"], distance_epsilon=v["distance_epsilon"],
+    )

@@ -1,0 +1,323 @@
+"""Kinematic unicycle simulator: hosts any number of robots over the topics a real driver uses.
+
+Per robot ``<r>``: subscribes ``/<r>/cmd_vel`` (geometry_msgs/Twist), publishes
+``/<r>/odom`` (nav_msgs/Odometry, frame ``odom``, child ``<r>/base_link``, pose and the
+held twist).  The robots are a :class:`~formation_ros.core.fleet.Fleet` (exact arcs);
+this node is the plumbing around it, with one driver per mode:
+
+- ``realtime`` (:class:`RealtimeDriver`): a wall-clock timer at ``simulation_rate``
+  integrates the latest commands; a command older than ``cmd_timeout`` stops its robot
+  (like turtlesim); odometry goes out at ``odom_rate``.
+- ``lockstep`` (:class:`LockstepDriver`): simulated time.  Each step publishes ``/clock``
+  and every robot's odometry, waits for one command from every agent, then advances one
+  control period.  The trajectory is then the same on any machine at any load.  Who
+  answered and who is absent is the pure :class:`~formation_ros.core.lockstep.StepBook`.
+
+Both start once every agent is matched (:class:`~formation_ros.core.lockstep.StartGate`).
+A command with a NaN or infinite field is dropped and counted (a warning once per robot,
+the counts at shutdown).  The run ends after ``duration``: the node sets ``done``, writes
+``trajectory_file`` if one is set, and its ``main`` exits.
+
+``ros2 run formation_ros simulator --ros-args --params-file config/paper.yaml``
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+
+from ..core.fleet import Fleet
+from ..core.lockstep import StartGate, StepBook
+from ..core.schema import SIMULATOR_NODE_PARAMS, substeps_of
+from .interfaces import (
+    CLOCK_QOS, CLOCK_TOPIC, CMD_QOS, LATCHED_QOS, ODOM_QOS, READY_TOPIC, cmd_topic, odom_topic,
+    seconds_stamp, set_planar_pose, stamp_ns,
+)
+from .params import load_parameters
+
+__all__ = ["SimulatorNode", "LockstepDriver", "RealtimeDriver", "main", "SIM_KEYS"]
+
+SIM_KEYS = SIMULATOR_NODE_PARAMS
+
+
+class SimulatorNode(Node):
+    """The simulator.  Usual :class:`rclpy.node.Node` keywords (``context``,
+    ``parameter_overrides``, ...); its parameters are read once, at construction."""
+
+    def __init__(self, node_name: str = "simulator", **kwargs):
+        super().__init__(node_name, **kwargs)
+        v = load_parameters(self, SIM_KEYS, read_only=True, per_robot_poses=True)
+        self.names = list(v["robots"])
+        self.n = len(self.names)
+        self.mode = v["mode"]
+        self.duration = v["duration"]
+        self.cmd_timeout = v["cmd_timeout"]
+        self.trajectory_file = v["trajectory_file"]
+        self.wait_subscribers = v["wait_subscribers"]
+        self.recorder_expected = v["wait_for_recorder"] or v["wait_subscribers"] > 1
+        self.hold = v["wait_for_recorder"]  # until /recorder/ready arrives
+        substeps = substeps_of(v["simulation_rate"], v["control_rate"])
+        self.fleet = Fleet([v[f"initial_poses.{r}"] for r in self.names], 1.0 / v["simulation_rate"], substeps)
+        self.dropped = np.zeros(self.n, dtype=int)
+        self.odom_sent = [0] * self.n  # odometry messages published per robot
+        self.done = False
+        self.wall_finished = None  # monotonic time of the end
+        self.gate = StartGate(time.monotonic(), v["step_timeout"])
+        self._robot_log = [self.get_logger().get_child(r) for r in self.names]
+        if self.hold:
+            from std_msgs.msg import String
+
+            self.create_subscription(String, READY_TOPIC, self._on_recorder_ready, LATCHED_QOS)
+
+        self.odom_pubs = [self.create_publisher(Odometry, odom_topic(r), ODOM_QOS) for r in self.names]
+        self._odom_msgs = []
+        for r in self.names:
+            msg = Odometry()
+            msg.header.frame_id = "odom"
+            msg.child_frame_id = f"{r}/base_link"
+            self._odom_msgs.append(msg)
+        self.cmd_subs = [
+            self.create_subscription(Twist, cmd_topic(r), lambda m, i=i: self._on_cmd(i, m), CMD_QOS)
+            for i, r in enumerate(self.names)]
+        if self.mode == "lockstep":
+            self.driver = LockstepDriver(self, v)
+        else:
+            self.driver = RealtimeDriver(self, v)
+        self.get_logger().info(
+            f"{self.n} robots, {self.mode}, {self.duration:g} s, "
+            f"{v['simulation_rate']:g} Hz integration, {v['control_rate']:g} Hz control")
+
+    # -- what the drivers and the callers read ---------------------------------------
+    @property
+    def poses(self) -> np.ndarray:
+        return self.fleet.poses
+
+    @property
+    def cmd(self) -> np.ndarray:
+        return self.fleet.cmd
+
+    @property
+    def t(self) -> float:
+        return self.fleet.t
+
+    @property
+    def started(self) -> bool:
+        return self.gate.started
+
+    @property
+    def wall_started(self) -> float | None:
+        return self.gate.started_at
+
+    # -- commands ----------------------------------------------------------------------
+    def _on_cmd(self, i: int, msg: Twist) -> None:
+        lin, ang = msg.linear, msg.angular
+        v, w = lin.x, ang.z
+        if not (math.isfinite(v) and math.isfinite(w) and math.isfinite(lin.y) and math.isfinite(lin.z)
+                and math.isfinite(ang.x) and math.isfinite(ang.y)):
+            self.dropped[i] += 1
+            self._robot_log[i].warning("dropped a cmd_vel with a non-finite field (counting further drops)",
+                                       once=True)
+            return
+        if self.done:
+            return
+        self.fleet.cmd[i] = (v, w)
+        self.driver.on_command(i)
+
+    # -- start gating ------------------------------------------------------------------
+    def _on_recorder_ready(self, msg) -> None:
+        if self.hold:
+            self.hold = False
+            self.get_logger().info(f"recorder ready: {msg.data}")
+
+    def unmatched_robots(self) -> list[str]:
+        """Robots whose agent (and recorder, see ``wait_subscribers``) is not yet matched
+        on odom and cmd_vel."""
+        return [r for r, pub, sub in zip(self.names, self.odom_pubs, self.cmd_subs)
+                if pub.get_subscription_count() < self.wait_subscribers or sub.get_publisher_count() < 1]
+
+    def try_start(self, now: float) -> bool:
+        """Whether the run has started (starting it now if the gate opens)."""
+        if self.gate.started:
+            return True
+        ok, warnings = self.gate.check(now, self.unmatched_robots(), self.hold)
+        for w in warnings:
+            self.get_logger().warning(w)
+        if ok:
+            self.hold = False
+        return ok
+
+    # -- output ------------------------------------------------------------------------
+    def publish_odom(self, which, stamp) -> None:
+        """Odometry of robots ``which`` with ``stamp``; the full set is logged as the
+        odometry stream every subscriber sees (resends to some robots are not)."""
+        if len(which) == self.n:
+            self.fleet.log_odometry(stamp_ns(stamp))
+        poses, cmds = self.fleet.poses.tolist(), self.fleet.cmd.tolist()
+        for i in which:
+            self.odom_sent[i] += 1
+            msg = self._odom_msgs[i]  # reused: publish() serialises at once
+            msg.header.stamp = stamp
+            set_planar_pose(msg.pose.pose, *poses[i])
+            twist = msg.twist.twist
+            twist.linear.x, twist.angular.z = cmds[i]
+            self.odom_pubs[i].publish(msg)
+
+    def trajectory(self) -> tuple[np.ndarray, np.ndarray]:
+        """``times (T,)`` s and ``poses (T, n, 3)`` so far (lock-step times are ``k dt``)."""
+        return self.fleet.trajectory()
+
+    def odometry(self) -> tuple[np.ndarray, np.ndarray]:
+        """The published odometry stream: ``times (K,)`` s from the first stamp, ``poses (K, n, 3)``.
+
+        This is what a recording of the run holds, so it is what runs are scored on."""
+        return self.fleet.odometry()
+
+    def finish(self) -> None:
+        """The run is over: robots stopped, ``done`` set, the trajectory file written."""
+        self.fleet.stop()
+        self.done = True
+        self.wall_finished = time.monotonic()
+        times, poses = self.trajectory()
+        self.get_logger().info(f"run finished: {self.t:.3f} s simulated, {len(times)} samples")
+        if self.trajectory_file:
+            odom_times, odom_poses = self.odometry()
+            np.savez(self.trajectory_file, times=times, poses=poses, names=np.array(self.names),
+                     dropped=self.dropped, odom_times=odom_times, odom_poses=odom_poses)
+
+    def drop_summary(self) -> str:
+        return ", ".join(f"{r}: {c}" for r, c in zip(self.names, self.dropped) if c)
+
+    def outgoing(self) -> list:
+        """The publishers whose last messages a recorder must still get at the end."""
+        return list(self.odom_pubs) + ([self.driver.clock_pub] if self.mode == "lockstep" else [])
+
+    def destroy_node(self):
+        if self.dropped.any():
+            self.get_logger().warning(f"dropped cmd_vel with non-finite fields: {self.drop_summary()}")
+        return super().destroy_node()
+
+
+class LockstepDriver:
+    """Simulated time: publish step k (``/clock`` + odometry stamped ``k / control_rate``),
+    wait for one command per awaited agent, advance one control period."""
+
+    def __init__(self, node: SimulatorNode, v: dict):
+        self.node = node
+        self.control_period = 1.0 / v["control_rate"]
+        self.total_steps = int(round(v["duration"] * v["control_rate"]))
+        self.step = 0
+        self.book = StepBook(node.n, v["step_timeout"])
+        self.clock_pub = node.create_publisher(Clock, CLOCK_TOPIC, CLOCK_QOS)
+        self.timer = node.create_timer(0.02, self._watchdog)
+
+    def _stamp(self):
+        return seconds_stamp(self.node.fleet.t)
+
+    def on_command(self, i: int) -> None:
+        if not self.node.started:
+            return
+        first, returned = self.book.answer(i)
+        if returned:
+            self.node.get_logger().info(f"{self.node.names[i]}: its agent answers again")
+        if first and self.book.complete:
+            self._advance()
+
+    def _watchdog(self) -> None:
+        node = self.node
+        if node.done:
+            return
+        now = time.monotonic()
+        if not node.started:
+            if node.try_start(now):
+                self._publish_step()
+            return
+        late = self.book.overdue(now)
+        if late:
+            node.get_logger().warning(
+                f"step {self.step}: no command from {', '.join(node.names[j] for j in late)} "
+                f"within {self.book.step_timeout:g} s: stopped for this step, not waited for until it answers")
+            self._advance()
+            return
+        resend = self.book.to_resend(now)
+        if resend:
+            node.publish_odom(resend, self._stamp())
+
+    def _publish_step(self) -> None:
+        stamp = self._stamp()
+        self.clock_pub.publish(Clock(clock=stamp))
+        self.book.begin(time.monotonic())
+        self.node.publish_odom(range(self.node.n), stamp)
+
+    def _advance(self) -> None:
+        fleet = self.node.fleet
+        for j, answered in enumerate(self.book.answered):
+            if not answered:
+                fleet.stop(j)
+        fleet.advance_period()
+        self.step += 1
+        fleet.t = self.step * self.control_period
+        if self.step >= self.total_steps:
+            fleet.stop()
+            self._publish_step()
+            self.node.finish()
+        else:
+            self._publish_step()
+
+
+class RealtimeDriver:
+    """Wall-clock time: integrate at ``simulation_rate`` over the measured elapsed time,
+    stop robots whose command is older than ``cmd_timeout``, odometry at ``odom_rate``."""
+
+    def __init__(self, node: SimulatorNode, v: dict):
+        self.node = node
+        self.cmd_timeout = v["cmd_timeout"]
+        self.odom_period = 1.0 / v["odom_rate"]
+        self.cmd_rx = np.full(node.n, -math.inf)  # monotonic time of each robot's last command
+        self._last_tick = None
+        self._last_odom_t = -math.inf
+        self.timer = node.create_timer(node.fleet.dt, self._tick)
+
+    def on_command(self, i: int) -> None:
+        self.cmd_rx[i] = time.monotonic()
+
+    def _tick(self) -> None:
+        node, fleet = self.node, self.node.fleet
+        if node.done:
+            return
+        now = time.monotonic()
+        if not node.try_start(now):
+            return
+        dt = fleet.dt if self._last_tick is None else min(now - self._last_tick, self.cmd_timeout)
+        self._last_tick = now
+        fleet.stop(now - self.cmd_rx > self.cmd_timeout)
+        fleet.advance(dt)
+        if fleet.t - self._last_odom_t >= self.odom_period - 1e-9:
+            self._last_odom_t = fleet.t
+            node.publish_odom(range(node.n), node.get_clock().now().to_msg())
+        if fleet.t >= node.duration:
+            node.finish()
+
+
+def _wait_delivered(node: SimulatorNode) -> None:
+    """After the run: wait until every subscriber acknowledged the last messages (a
+    recorder must get them; agents need nothing more), at most 2 s (0.2 s without a
+    recorder), so the process may exit without losing them."""
+    from .process import wait_delivered
+
+    wait_delivered(node.outgoing(), 2.0 if node.recorder_expected else 0.2)
+
+
+def main(args=None) -> int:
+    """Entry point of ``ros2 run formation_ros simulator``; exits when the run ends."""
+    from .process import run_node
+
+    return run_node(SimulatorNode, args, until=lambda node: node.done, on_exit=_wait_delivered)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

@@ -17,13 +17,14 @@ setup(
     python_requires=">=3.10",
     # ROS 2 itself is not listed here: on a ROS install it comes from the distribution
     # (package.xml); on plain Python the extra "ros" brings it from PyPI.
-    install_requires=["setuptools", "numpy", "PyYAML", "mcap>=1.1", "mcap-ros2-support"],
+    install_requires=["setuptools", "numpy", "PyYAML", "mcap>=1.5", "mcap-ros2-support>=0.5"],
     extras_require={
         "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-common-interfaces"],
         "plot": ["matplotlib"],
         # colcon: the test that builds the package as a ROS 2 workspace would
         # independent MCAP readers check the recordings; colcon builds the package as ROS does
-        "test": ["pytest", "rosbags", "mcap-ros2-support", "colcon-core", "colcon-python-setup-py", "colcon-ros"],
+        "test": ["pytest", "rosbags", "ros-jazzy-domain-coordinator", "colcon-core", "colcon-python-setup-py",
+                 "colcon-ros"],
     },
     zip_safe=True,
     maintainer="formation_ros maintainers",

@@ -30,6 +30,7 @@ import numpy as np
 
 from .core.law import control_point
 from .core.scenario import Scenario
+from .core.stamps import stamp_ns
 from .core.schema import ScenarioError
 
 __all__ = ["RunResult", "RunError", "RunOptions", "NodeSpec", "plan_nodes", "resolve_domain", "env_domain",
@@ -103,7 +104,7 @@ def plan_nodes(scenario: Scenario, mode: str, bag: str | None = None) -> list[No
         nodes.append(NodeSpec("agent", f"/{name}", {"mode": mode, "use_sim_time": mode == "lockstep"}))
     sim = {"mode": mode}
     if bag is not None:  # start once the recorder has matched everything, and it the simulator
-        sim.update(wait_subscribers=2, wait_for_recorder=True)
+        sim.update(min_odom_subscribers=2, wait_for_recorder=True)
     nodes.append(NodeSpec("simulator", parameters=sim))
     return nodes
 
@@ -325,7 +326,7 @@ class _ClockWatch:
         self.ex.add_node(self.node)
 
     def _on_clock(self, msg) -> None:
-        self.t = msg.clock.sec + msg.clock.nanosec * 1e-9
+        self.t = stamp_ns(msg.clock) * 1e-9
 
     def spin(self, seconds: float) -> None:
         end = time.monotonic() + seconds

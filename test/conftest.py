@@ -1,12 +1,22 @@
-"""Shared fixtures.  Tests import the package from the repository checkout."""
+"""Shared fixtures (helpers are in helpers.py).  Tests import the package from the checkout.
+
+ROS 2 isolation: localhost discovery, logs in a temp dir, and a ROS domain per test that
+no other test of this run, and no other test run on this machine, holds at the same time
+(``domain_coordinator`` reserves it with a local port; the domain in ``ROS_DOMAIN_ID``,
+the user's own, is never handed out).
+"""
+import contextlib
+import glob
+import os
 import sys
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+for p in (ROOT, ROOT / "test"):
+    if str(p) not in sys.path:
+        sys.path.insert(0, str(p))
 
 
 @pytest.fixture(scope="session")
@@ -26,13 +36,6 @@ def paper(paper_path):
     return load_scenario(paper_path)
 
 
-# -- ROS 2 isolation: localhost discovery, a distinct domain per test, logs in a temp dir --
-import itertools
-import os
-
-_DOMAINS = itertools.count()
-
-
 @pytest.fixture(scope="session", autouse=True)
 def ros_env(tmp_path_factory):
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -41,11 +44,45 @@ def ros_env(tmp_path_factory):
     yield
 
 
+class _Selector:
+    """Domain ids 1..101 in turn from a per-process start, skipping ``ROS_DOMAIN_ID``."""
+
+    def __init__(self):
+        env = os.environ.get("ROS_DOMAIN_ID", "")
+        self.avoid = int(env) if env.isdigit() else None
+        self.value = os.getpid() % 101
+
+    def __call__(self):
+        while True:
+            d = self.value % 101 + 1
+            self.value += 1
+            if d != self.avoid:
+                return d
+
+
+_SELECTOR = _Selector()
+
+
+@contextlib.contextmanager
+def reserved_domain():
+    """A ROS domain id in 1..101 held for the block (see the module docstring)."""
+    from domain_coordinator import domain_id
+
+    with domain_id(_SELECTOR) as d:
+        yield d
+
+
 @pytest.fixture()
 def domain_id():
-    """A domain id no other test of this run uses (and, by the pid, unlikely another run)."""
-    base = 1 + (os.getpid() * 37) % 120
-    return base + next(_DOMAINS) % 100
+    with reserved_domain() as d:
+        yield d
+
+
+@pytest.fixture(scope="module")
+def module_domain():
+    """A domain for a module-scoped fixture (a recorded run shared by several tests)."""
+    with reserved_domain() as d:
+        yield d
 
 
 @pytest.fixture()
@@ -60,31 +97,45 @@ def ros_context(domain_id):
     rclpy.try_shutdown(context=ctx)
 
 
-def wait_for(executor, condition, timeout=10.0, what="condition"):
-    """Spin ``executor`` until ``condition()``; fail the test after ``timeout`` seconds."""
-    import time
+class Nodes:
+    """Nodes of one test on one executor: ``add`` them, ``executor`` spins them; the
+    fixture shuts the executor down and destroys every node, whatever the test did."""
 
-    deadline = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > deadline:
-            pytest.fail(f"timed out after {timeout} s waiting for {what}")
-        executor.spin_once(timeout_sec=0.05)
+    def __init__(self, ctx):
+        from formation_ros.nodes.process import make_executor
+
+        self.context = ctx
+        self.executor = make_executor("events", ctx)
+        self.nodes = []
+
+    def add(self, node):
+        self.nodes.append(node)
+        self.executor.add_node(node)
+        return node
+
+    def probe(self, name="probe"):
+        """A plain node in the robot's or agent's place."""
+        from rclpy.node import Node
+
+        return self.add(Node(name, context=self.context))
+
+    def close(self):
+        self.executor.shutdown()
+        for node in reversed(self.nodes):
+            node.destroy_node()
 
 
-def spin_for(executor, seconds):
-    """Spin for an observation window (to check that something does NOT happen)."""
-    import time
-
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        executor.spin_once(timeout_sec=0.02)
+@pytest.fixture()
+def ros(ros_context):
+    """:class:`Nodes` on the test's private context."""
+    nodes = Nodes(ros_context)
+    yield nodes
+    nodes.close()
 
 
 @pytest.fixture()
 def shm_clean():
     """Fast DDS leaves /dev/shm/fastrtps_* behind processes that were killed: remove new ones."""
-    import glob
-
     before = set(glob.glob("/dev/shm/fastrtps_*"))
     yield
     for f in set(glob.glob("/dev/shm/fastrtps_*")) - before:

@@ -46,6 +46,7 @@ def horizontal_lines_at(ax, y):
     return out
 
 
+@pytest.mark.processes
 def test_import_needs_no_matplotlib(root):
     code = "import sys, formation_ros.plot; assert 'matplotlib' not in sys.modules, 'imported matplotlib'"
     res = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True)

@@ -17,6 +17,9 @@ from formation_ros.runner import RunOptions, run_processes
 from formation_ros.core.simulation import simulate
 
 
+pytestmark = pytest.mark.processes
+
+
 def alive(pid):
     """True while ``pid`` exists and is not a zombie."""
     try:

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from helpers import poll
 
 from formation_ros.recording.bag import read_bag
 from formation_ros.core.metrics import score_poses
@@ -18,11 +19,10 @@ from formation_ros.runner import RunOptions, run_in_process
 
 
 @pytest.fixture(scope="module")
-def recorded(paper, tmp_path_factory):
+def recorded(paper, tmp_path_factory, module_domain):
     """The paper scenario in lock-step over DDS, recorded: (bag path, RunResult)."""
     bag = tmp_path_factory.mktemp("bag") / "paper.mcap"
-    domain = 150 + os.getpid() % 60
-    res = run_in_process(paper, RunOptions("lockstep", domain=domain, bag=str(bag)))
+    res = run_in_process(paper, RunOptions("lockstep", domain=module_domain, bag=str(bag)))
     return bag, res
 
 
@@ -120,6 +120,7 @@ def test_mcap_ros2_decodes_every_message(recorded):
     assert twists == ours["/robot_2/cmd_vel"]
 
 
+@pytest.mark.processes
 def test_report_rescores_to_the_live_numbers(recorded, paper):
     bag, res = recorded
     live = score_poses(res.odom_times, res.odom_poses, res.names, paper).to_dict()
@@ -136,6 +137,7 @@ def test_report_rescores_to_the_live_numbers(recorded, paper):
     assert table.returncode == 0 and table.stdout.count("PASS") == 4
 
 
+@pytest.mark.processes
 def test_plot_draws_the_papers_three_figures(recorded, tmp_path):
     import matplotlib.image
 
@@ -147,6 +149,7 @@ def test_plot_draws_the_papers_three_figures(recorded, tmp_path):
     assert img.shape[1] > 1000 and img.shape[1] > img.shape[0] and img.std() > 0.05
 
 
+@pytest.mark.processes
 def test_report_refuses_files_that_are_not_formation_runs(tmp_path):
     from formation_ros.recording.bag import BagWriter
 
@@ -222,13 +225,14 @@ def wait_until_in_file(out, value, twister=None, timeout=20.0):
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+@pytest.mark.processes
 def test_recorder_finishes_the_file_on_signal(tmp_path, ros_context, domain_id, sig, shm_clean):
     proc, out = recorder_process(tmp_path, domain_id, "-p", "flush_period:=0.2")
     try:
         tw = Twister(ros_context)
-        while not recorded_values(out):  # the recorder is matched and writing
-            tw.publish(20)
-            assert proc.poll() is None
+        poll(lambda: recorded_values(out) or proc.poll() is not None, what="the recorder to write",
+             between=lambda: tw.publish(20))  # the recorder is matched and writing
+        assert proc.poll() is None
         first = tw.next
         tw.publish(200)  # every one of these must be in the file
         wait_until_in_file(out, float(tw.next - 1))
@@ -248,12 +252,12 @@ def test_recorder_finishes_the_file_on_signal(tmp_path, ros_context, domain_id, 
     assert f"recorder: wrote {len(values)} messages on 1 topics" in err
 
 
+@pytest.mark.processes
 def test_recorder_sigkill_keeps_every_completed_chunk(tmp_path, ros_context, domain_id, shm_clean):
     proc, out = recorder_process(tmp_path, domain_id, "-p", "flush_period:=0.2")
     try:
         tw = Twister(ros_context)
-        while not recorded_values(out):
-            tw.publish(20)
+        poll(lambda: recorded_values(out), what="the recorder to write", between=lambda: tw.publish(20))
         tw.publish(300)
         last = float(tw.next - 1)
         # a chunk is completed and written at least every flush_period
@@ -282,15 +286,16 @@ def test_recorder_sigkill_keeps_every_completed_chunk(tmp_path, ros_context, dom
 # -- replay ---------------------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
-def realtime_bag(tmp_path_factory):
-    from test_ros_nodes import realtime_scenario
+def realtime_bag(tmp_path_factory, module_domain):
+    from helpers import realtime_scenario
 
     bag = tmp_path_factory.mktemp("rt") / "rt.mcap"
-    run_in_process(realtime_scenario(duration=2.0), RunOptions(domain=100 + os.getpid() % 40, bag=str(bag)))
+    run_in_process(realtime_scenario(duration=2.0), RunOptions(domain=module_domain, bag=str(bag)))
     return bag
 
 
 @pytest.mark.parametrize("rate,tolerance", [(1.0, 0.1), (10.0, 0.1)])
+@pytest.mark.realtime
 def test_replay_republishes_in_order_with_the_recorded_timing(realtime_bag, ros_context, rate, tolerance):
     """Every message of the chosen topics arrives, in order, byte for byte; each arrives
     within ``tolerance`` s of its recorded time offset / rate, 95 % within 20 ms, half
@@ -352,6 +357,7 @@ def test_replay_republishes_in_order_with_the_recorded_timing(realtime_bag, ros_
         assert np.median(err) < 0.005, (topic, np.median(err))
 
 
+@pytest.mark.processes
 def test_processes_run_with_bag_then_report_gives_the_same_json(paper_path, tmp_path, domain_id, shm_clean):
     bag = tmp_path / "p.mcap"
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
@@ -368,6 +374,8 @@ def test_processes_run_with_bag_then_report_gives_the_same_json(paper_path, tmp_
 
 
 @pytest.mark.parametrize("command", ["formation-ros replay", "ros2 run formation_ros replay"])
+@pytest.mark.processes
+@pytest.mark.realtime
 def test_replay_commands_with_topic_filter_and_clock(realtime_bag, ros_context, domain_id, command):
     from nav_msgs.msg import Odometry
     from rclpy.node import Node
@@ -407,6 +415,7 @@ def test_replay_commands_with_topic_filter_and_clock(realtime_bag, ros_context, 
     assert len(clocks) > 10 and clocks == sorted(clocks)
 
 
+@pytest.mark.processes
 def test_report_reads_an_unfinished_file_and_says_so(recorded, tmp_path):
     bag, _ = recorded
     data = bag.read_bytes()
@@ -423,6 +432,7 @@ def test_report_reads_an_unfinished_file_and_says_so(recorded, tmp_path):
     assert out["robots"][0]["min_clearance"] >= full["robots"][0]["min_clearance"] - 1e-12
 
 
+@pytest.mark.processes
 def test_unwritable_outputs_are_one_line_errors(recorded, tmp_path):
     bag, _ = recorded
     for args in (("plot", str(bag), "-o", "/nonexistent_dir/x.png"),

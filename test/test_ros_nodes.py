@@ -3,38 +3,17 @@ import math
 
 import numpy as np
 import pytest
-from conftest import spin_for, wait_for
 from geometry_msgs.msg import Twist
+from helpers import AGENT_PARAMS, odom_msg, params, realtime_scenario, spin_for, wait_for
 from nav_msgs.msg import Odometry
 from rclpy.parameter import Parameter
 
+from formation_ros.core.metrics import score
+from formation_ros.core.simulation import simulate
 from formation_ros.nodes.agent import AgentNode
 from formation_ros.nodes.interfaces import QOS
-from formation_ros.core.metrics import score
-from formation_ros.nodes.process import make_executor
-from formation_ros.runner import RunOptions, run_in_process
-from formation_ros.core.scenario import parse_scenario
-from formation_ros.core.simulation import simulate
 from formation_ros.nodes.simulator import SimulatorNode
-from formation_ros.core.unicycle import yaw_to_quaternion
-
-AGENT_PARAMS = dict(target=[0.0, 0.0], circle_radius=0.1, **{"obstacles.x": [1.2], "obstacles.y": [0.0],
-                    "obstacles.radius": [0.2]}, k_a=20.0, k_nu=5.0, control_point_offset=0.05,
-                    u_max=1.0, v_max=1.0, w_max=20.0)
-
-
-def params(**kw):
-    return [Parameter(k, value=v) for k, v in kw.items()]
-
-
-def odom_msg(x, y, th, stamp_ns=0):
-    m = Odometry()
-    m.header.frame_id = "odom"
-    m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
-    m.pose.pose.position.x, m.pose.pose.position.y = x, y
-    o = m.pose.pose.orientation
-    o.x, o.y, o.z, o.w = yaw_to_quaternion(th)
-    return m
+from formation_ros.runner import RunOptions, run_in_process
 
 
 @pytest.mark.parametrize("executor", ["events", "single"])
@@ -52,18 +31,7 @@ def test_lockstep_over_dds_matches_headless(paper, domain_id, executor):
         assert all(r.min_clearance > 0.2 and r.final_radius_error < 1e-3 for r in rep.robots)
 
 
-def realtime_scenario(duration=5.0):
-    return parse_scenario({
-        "/**": {"ros__parameters": {
-            "target": [0.0, 0.0], "circle_radius": 0.5,
-            "obstacles": {"x": [1.3], "y": [0.0], "radius": [0.3]},
-            "k_a": 20.0, "k_nu": 5.0, "control_point_offset": 0.05, "u_max": 1.0, "v_max": 1.0,
-            "w_max": 20.0, "duration": duration, "robots": ["a", "b"], "mode": "realtime"}},
-        "simulator": {"ros__parameters": {"initial_poses": {
-            "a": [2.5, 0.2, math.pi], "b": [2.5, -0.3, math.pi]}}},
-    })
-
-
+@pytest.mark.realtime
 def test_realtime_run_converges(domain_id):
     sc = realtime_scenario()
     res = run_in_process(sc, RunOptions(domain=domain_id))
@@ -76,155 +44,120 @@ def test_realtime_run_converges(domain_id):
     assert all(r.min_clearance > 0.0 for r in rep.robots)
 
 
-def realtime_agent_with_probe(ctx, odom_timeout):
+def realtime_agent_with_probe(ros, odom_timeout):
     """A real-time agent on /r and a probe node in the robot's place: odometry at 20 Hz
     while ``feeding["on"]``, every command collected in ``cmds`` as (v, w)."""
-    from rclpy.node import Node
-
-    agent = AgentNode(context=ctx, namespace="/r", parameter_overrides=params(
-        **AGENT_PARAMS, mode="realtime", control_rate=20.0, odom_timeout=odom_timeout))
-    probe = Node("probe", context=ctx)
+    agent = ros.add(AgentNode(context=ros.context, namespace="/r", parameter_overrides=params(
+        **AGENT_PARAMS, mode="realtime", control_rate=20.0, odom_timeout=odom_timeout)))
+    probe = ros.probe()
     cmds = []
     probe.create_subscription(Twist, "/r/cmd_vel", lambda m: cmds.append((m.linear.x, m.angular.z)), QOS)
     pub = probe.create_publisher(Odometry, "/r/odom", QOS)
     feeding = {"on": True}
     probe.create_timer(0.05, lambda: feeding["on"] and pub.publish(odom_msg(2.0, 0.5, math.pi)))
-    ex = make_executor("events", ctx)
-    ex.add_node(agent)
-    ex.add_node(probe)
-    return agent, probe, cmds, feeding, ex
+    return agent, probe, cmds, feeding, ros.executor
 
 
-def test_agent_with_stale_odometry_commands_zero_then_resumes(ros_context):
-    agent, probe, cmds, feeding, ex = realtime_agent_with_probe(ros_context, odom_timeout=0.3)
-    try:
-        wait_for(ex, lambda: sum(1 for c in cmds if c != (0.0, 0.0)) >= 5, what="commands from fresh odometry")
-        assert all(math.isfinite(v) and math.isfinite(w) and abs(v) > 0.1 for v, w in cmds)
-        feeding["on"] = False
-        n_before = len(cmds)
-        wait_for(ex, lambda: (0.0, 0.0) in cmds[n_before:], what="a zero Twist after odom_timeout")
-        assert agent.stopped
-        n_zero = len(cmds)
-        spin_for(ex, 1.0)  # 20 control periods: it must stay silent while it waits
-        assert len(cmds) == n_zero
-        assert cmds[n_zero - 1] == (0.0, 0.0) and cmds.count((0.0, 0.0)) == 1
-        feeding["on"] = True
-        wait_for(ex, lambda: len(cmds) > n_zero + 2, what="commands after odometry came back")
-        assert not agent.stopped and cmds[-1] != (0.0, 0.0)
-    finally:
-        ex.shutdown()
-        agent.destroy_node()
-        probe.destroy_node()
+@pytest.mark.realtime
+def test_agent_with_stale_odometry_commands_zero_then_resumes(ros):
+    agent, probe, cmds, feeding, ex = realtime_agent_with_probe(ros, odom_timeout=0.3)
+    wait_for(ex, lambda: sum(1 for c in cmds if c != (0.0, 0.0)) >= 5, what="commands from fresh odometry")
+    assert all(math.isfinite(v) and math.isfinite(w) and abs(v) > 0.1 for v, w in cmds)
+    feeding["on"] = False
+    n_before = len(cmds)
+    wait_for(ex, lambda: (0.0, 0.0) in cmds[n_before:], what="a zero Twist after odom_timeout")
+    assert agent.stopped
+    n_zero = len(cmds)
+    spin_for(ex, 1.0)  # 20 control periods: it must stay silent while it waits
+    assert len(cmds) == n_zero
+    assert cmds[n_zero - 1] == (0.0, 0.0) and cmds.count((0.0, 0.0)) == 1
+    feeding["on"] = True
+    wait_for(ex, lambda: len(cmds) > n_zero + 2, what="commands after odometry came back")
+    assert not agent.stopped and cmds[-1] != (0.0, 0.0)
 
 
-def test_agent_drops_non_finite_odometry(ros_context):
-    ctx = ros_context
-    agent = AgentNode(context=ctx, namespace="/r", parameter_overrides=params(**AGENT_PARAMS, mode="lockstep"))
-    from rclpy.node import Node
-
-    probe = Node("probe", context=ctx)
+def test_agent_drops_non_finite_odometry(ros):
+    agent = ros.add(AgentNode(context=ros.context, namespace="/r",
+                              parameter_overrides=params(**AGENT_PARAMS, mode="lockstep")))
+    probe = ros.probe()
     cmds = []
     probe.create_subscription(Twist, "/r/cmd_vel", lambda m: cmds.append(m.linear.x), QOS)
     pub = probe.create_publisher(Odometry, "/r/odom", QOS)
-    ex = make_executor("events", ctx)
-    ex.add_node(agent)
-    ex.add_node(probe)
-    try:
-        wait_for(ex, lambda: pub.get_subscription_count() >= 1 and agent.cmd_pub.get_subscription_count() >= 1,
-                 what="discovery")
-        pub.publish(odom_msg(float("nan"), 0.0, 0.0, 1))
-        bad = odom_msg(2.0, 0.0, 0.0, 2)
-        bad.pose.pose.orientation.w = float("inf")
-        pub.publish(bad)
-        pub.publish(odom_msg(2.0, 0.5, math.pi, 3))
-        wait_for(ex, lambda: len(cmds) == 1 and agent.dropped == 2, what="one command, two drops")
-        assert math.isfinite(cmds[0]) and agent.sign is not None
-    finally:
-        ex.shutdown()
-        agent.destroy_node()
-        probe.destroy_node()
+    ex = ros.executor
+    wait_for(ex, lambda: pub.get_subscription_count() >= 1 and agent.cmd_pub.get_subscription_count() >= 1,
+             what="discovery")
+    pub.publish(odom_msg(float("nan"), 0.0, 0.0, 1))
+    bad = odom_msg(2.0, 0.0, 0.0, 2)
+    bad.pose.pose.orientation.w = float("inf")
+    pub.publish(bad)
+    pub.publish(odom_msg(2.0, 0.5, math.pi, 3))
+    wait_for(ex, lambda: len(cmds) == 1 and agent.dropped == 2, what="one command, two drops")
+    assert math.isfinite(cmds[0]) and agent.sign is not None
 
 
-def test_simulator_drops_nan_command_and_stays_finite(ros_context):
-    ctx = ros_context
-    sim = SimulatorNode(context=ctx, parameter_overrides=params(
+@pytest.mark.realtime
+def test_simulator_drops_nan_command_and_stays_finite(ros):
+    sim = ros.add(SimulatorNode(context=ros.context, parameter_overrides=params(
         robots=["r"], **{"initial_poses.r": [0.0, 0.0, 0.0]}, mode="realtime", duration=60.0,
-        control_rate=50.0, simulation_rate=200.0, cmd_timeout=5.0))
-    from rclpy.node import Node
-
-    probe = Node("probe", context=ctx)
+        control_rate=50.0, simulation_rate=200.0, cmd_timeout=5.0)))
+    probe = ros.probe()
     odoms = []
     probe.create_subscription(Odometry, "/r/odom", lambda m: odoms.append(
         (m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.orientation.z)), QOS)
     pub = probe.create_publisher(Twist, "/r/cmd_vel", QOS)
-    ex = make_executor("events", ctx)
-    ex.add_node(sim)
-    ex.add_node(probe)
-    try:
-        wait_for(ex, lambda: pub.get_subscription_count() >= 1 and len(odoms) > 0, what="discovery")
-        good = Twist()
-        good.linear.x = 0.5
-        pub.publish(good)
-        wait_for(ex, lambda: sim.cmd[0, 0] == 0.5, what="the valid command")
-        for field in ("lx", "az", "ly"):
-            bad = Twist()
-            bad.linear.x = 0.5
-            if field == "lx":
-                bad.linear.x = float("nan")
-            elif field == "az":
-                bad.angular.z = float("inf")
-            else:
-                bad.linear.y = float("nan")
-            pub.publish(bad)
-        wait_for(ex, lambda: sim.dropped[0] == 3, what="three dropped commands")
-        n = len(odoms)
-        wait_for(ex, lambda: len(odoms) > n + 10, what="more odometry")
-        assert np.all(np.isfinite(sim.poses))
-        assert all(all(math.isfinite(v) for v in o) for o in odoms)
-        assert sim.cmd[0].tolist() == [0.5, 0.0]  # still the last valid command
-        x, y, _ = odoms[-1]
-        assert x > 0.05 and abs(y) < 1e-12  # drove straight ahead, only on the valid command
-        assert "r: 3" in sim.drop_summary()
-    finally:
-        ex.shutdown()
-        sim.destroy_node()
-        probe.destroy_node()
+    ex = ros.executor
+    wait_for(ex, lambda: pub.get_subscription_count() >= 1 and len(odoms) > 0, what="discovery")
+    good = Twist()
+    good.linear.x = 0.5
+    pub.publish(good)
+    wait_for(ex, lambda: sim.cmd[0, 0] == 0.5, what="the valid command")
+    for field in ("lx", "az", "ly"):
+        bad = Twist()
+        bad.linear.x = 0.5
+        if field == "lx":
+            bad.linear.x = float("nan")
+        elif field == "az":
+            bad.angular.z = float("inf")
+        else:
+            bad.linear.y = float("nan")
+        pub.publish(bad)
+    wait_for(ex, lambda: sim.dropped[0] == 3, what="three dropped commands")
+    n = len(odoms)
+    wait_for(ex, lambda: len(odoms) > n + 10, what="more odometry")
+    assert np.all(np.isfinite(sim.poses))
+    assert all(all(math.isfinite(v) for v in o) for o in odoms)
+    assert sim.cmd[0].tolist() == [0.5, 0.0]  # still the last valid command
+    x, y, _ = odoms[-1]
+    assert x > 0.05 and abs(y) < 1e-12  # drove straight ahead, only on the valid command
+    assert "r: 3" in sim.drop_summary()
 
 
-def test_simulator_stops_a_robot_whose_command_is_stale(ros_context):
-    ctx = ros_context
-    sim = SimulatorNode(context=ctx, parameter_overrides=params(
+@pytest.mark.realtime
+def test_simulator_stops_a_robot_whose_command_is_stale(ros):
+    sim = ros.add(SimulatorNode(context=ros.context, parameter_overrides=params(
         robots=["r"], **{"initial_poses.r": [0.0, 0.0, 0.0]}, mode="realtime", duration=60.0,
-        cmd_timeout=0.2))
-    from rclpy.node import Node
-
-    probe = Node("probe", context=ctx)  # in the agent's place: cmd_vel out, odom in
+        cmd_timeout=0.2)))
+    probe = ros.probe()  # in the agent's place: cmd_vel out, odom in
     pub = probe.create_publisher(Twist, "/r/cmd_vel", QOS)
     probe.create_subscription(Odometry, "/r/odom", lambda m: None, QOS)
-    ex = make_executor("events", ctx)
-    ex.add_node(sim)
-    ex.add_node(probe)
-    try:
-        wait_for(ex, lambda: pub.get_subscription_count() >= 1 and sim.started, what="discovery and start")
-        cmd = Twist()
-        cmd.linear.x = 1.0
-        pub.publish(cmd)
-        wait_for(ex, lambda: sim.cmd[0, 0] == 1.0, what="the command")
-        wait_for(ex, lambda: sim.cmd[0, 0] == 0.0, timeout=5.0, what="the stale command to stop the robot")
-        x = sim.poses[0, 0]
-        assert 0.1 < x < 1.0  # moved for about cmd_timeout, then stopped
-        spin_for(ex, 0.3)
-        assert sim.poses[0, 0] == x
-    finally:
-        ex.shutdown()
-        sim.destroy_node()
-        probe.destroy_node()
+    ex = ros.executor
+    wait_for(ex, lambda: pub.get_subscription_count() >= 1 and sim.started, what="discovery and start")
+    cmd = Twist()
+    cmd.linear.x = 1.0
+    pub.publish(cmd)
+    wait_for(ex, lambda: sim.cmd[0, 0] == 1.0, what="the command")
+    wait_for(ex, lambda: sim.cmd[0, 0] == 0.0, timeout=5.0, what="the stale command to stop the robot")
+    x = sim.poses[0, 0]
+    assert 0.1 < x < 1.0  # moved for about cmd_timeout, then stopped
+    spin_for(ex, 0.3)
+    assert sim.poses[0, 0] == x
 
 
-def test_invalid_live_parameter_is_refused_and_the_agent_keeps_running(ros_context):
+@pytest.mark.realtime
+def test_invalid_live_parameter_is_refused_and_the_agent_keeps_running(ros):
     from rclpy.parameter_client import AsyncParameterClient
 
-    agent, probe, cmds, _, ex = realtime_agent_with_probe(ros_context, odom_timeout=5.0)
+    agent, probe, cmds, _, ex = realtime_agent_with_probe(ros, odom_timeout=5.0)
     client = AsyncParameterClient(probe, "/r/agent")
 
     def set_params(*ps):
@@ -232,55 +165,42 @@ def test_invalid_live_parameter_is_refused_and_the_agent_keeps_running(ros_conte
         wait_for(ex, fut.done, what="the set_parameters service")
         return fut.result().results
 
-    try:
-        wait_for(ex, lambda: client.services_are_ready(), what="the parameter services")
-        wait_for(ex, lambda: len(cmds) >= 3, what="commands")
-        before = cmds[-1]
-        res = set_params(Parameter("circle_radius", value=-1.0))
-        assert not res[0].successful and "circle_radius: must be > 0" in res[0].reason
-        res = set_params(Parameter("circle_radius", value=1.5))  # would reach the obstacle
-        assert not res[0].successful and "reaches the target circle" in res[0].reason
-        res = set_params(Parameter("k_a", value=float("nan")))
-        assert not res[0].successful and "k_a" in res[0].reason
-        assert agent.law.circle_radius == 0.1 and agent.get_parameter("circle_radius").value == 0.1
-        n = len(cmds)
-        wait_for(ex, lambda: len(cmds) >= n + 3, what="commands after the refusals")
-        assert cmds[-1] == pytest.approx(before)  # same pose, same law: same command
-        # a valid change is applied: move the target behind the robot
-        res = set_params(Parameter("target", value=[4.0, 0.5]))
-        assert res[0].successful, res[0].reason
-        assert agent.law.target.tolist() == [4.0, 0.5]
-        n = len(cmds)
-        wait_for(ex, lambda: len(cmds) >= n + 3, what="commands for the new target")
-        v, _ = cmds[-1]
-        assert v < 0  # the new target lies behind the robot (it faces -x)
-    finally:
-        ex.shutdown()
-        agent.destroy_node()
-        probe.destroy_node()
+    wait_for(ex, lambda: client.services_are_ready(), what="the parameter services")
+    wait_for(ex, lambda: len(cmds) >= 3, what="commands")
+    before = cmds[-1]
+    res = set_params(Parameter("circle_radius", value=-1.0))
+    assert not res[0].successful and "circle_radius: must be > 0" in res[0].reason
+    res = set_params(Parameter("circle_radius", value=1.5))  # would reach the obstacle
+    assert not res[0].successful and "reaches the target circle" in res[0].reason
+    res = set_params(Parameter("k_a", value=float("nan")))
+    assert not res[0].successful and "k_a" in res[0].reason
+    assert agent.law.circle_radius == 0.1 and agent.get_parameter("circle_radius").value == 0.1
+    n = len(cmds)
+    wait_for(ex, lambda: len(cmds) >= n + 3, what="commands after the refusals")
+    assert cmds[-1] == pytest.approx(before)  # same pose, same law: same command
+    # a valid change is applied: move the target behind the robot
+    res = set_params(Parameter("target", value=[4.0, 0.5]))
+    assert res[0].successful, res[0].reason
+    assert agent.law.target.tolist() == [4.0, 0.5]
+    n = len(cmds)
+    wait_for(ex, lambda: len(cmds) >= n + 3, what="commands for the new target")
+    v, _ = cmds[-1]
+    assert v < 0  # the new target lies behind the robot (it faces -x)
 
 
-def test_lockstep_missing_agent_does_not_hang(ros_context):
-    ctx = ros_context
+def test_lockstep_missing_agent_does_not_hang(ros):
+    ctx = ros.context
     shared = dict(AGENT_PARAMS, robots=["a", "b"], mode="lockstep", duration=0.4, control_rate=50.0)
-    sim = SimulatorNode(context=ctx, parameter_overrides=params(
+    sim = ros.add(SimulatorNode(context=ctx, parameter_overrides=params(
         **shared, **{"initial_poses.a": [2.0, 0.5, math.pi], "initial_poses.b": [2.0, -0.5, math.pi]},
-        step_timeout=0.5))
-    agent = AgentNode(context=ctx, namespace="/a", parameter_overrides=params(
-        **{k: v for k, v in shared.items() if k != "robots" and k != "duration"}, use_sim_time=True))
-    ex = make_executor("events", ctx)
-    ex.add_node(sim)
-    ex.add_node(agent)
-    try:
-        wait_for(ex, lambda: sim.done, timeout=20.0, what="the run to end without agent b")
-        assert sim.driver.step == 20
-        assert sim.driver.book.absent == {1}
-        assert sim.poses[1].tolist() == [2.0, -0.5, math.pi]  # b was stopped every step
-        assert sim.poses[0, 0] < 2.0 - 0.1  # a moved towards the target
-    finally:
-        ex.shutdown()
-        sim.destroy_node()
-        agent.destroy_node()
+        step_timeout=0.5)))
+    ros.add(AgentNode(context=ctx, namespace="/a", parameter_overrides=params(
+        **{k: v for k, v in shared.items() if k != "robots" and k != "duration"}, use_sim_time=True)))
+    wait_for(ros.executor, lambda: sim.done, timeout=20.0, what="the run to end without agent b")
+    assert sim.driver.step == 20
+    assert sim.driver.book.absent == {1}
+    assert sim.poses[1].tolist() == [2.0, -0.5, math.pi]  # b was stopped every step
+    assert sim.poses[0, 0] < 2.0 - 0.1  # a moved towards the target
 
 
 def test_bad_node_parameter_is_a_one_line_error(ros_context):
@@ -296,25 +216,42 @@ def test_bad_node_parameter_is_a_one_line_error(ros_context):
     assert str(info.value).startswith("k_a: has the wrong type")
 
 
-def test_every_parameter_has_a_descriptor_and_read_once_nodes_refuse_changes(ros_context, tmp_path):
+def test_simulator_node_checks_what_a_scenario_file_checks(ros_context):
+    """One parameter path: the node refuses a robot whose control point starts inside an
+    obstacle, and a missing start pose, with the same reasons as a file."""
+    from formation_ros.core.schema import ScenarioError
+
+    obstacle = {"obstacles.x": [1.0], "obstacles.y": [0.0], "obstacles.radius": [0.3]}
+    with pytest.raises(ScenarioError) as info:
+        SimulatorNode(context=ros_context, parameter_overrides=params(
+            robots=["r"], **{"initial_poses.r": [0.9, 0.0, 0.0]}, duration=1.0, **obstacle))
+    assert str(info.value).startswith("initial_poses.r: control point starts inside obstacle 0")
+    with pytest.raises(ScenarioError) as info:
+        SimulatorNode(node_name="sim2", context=ros_context, parameter_overrides=params(
+            robots=["r", "s"], **{"initial_poses.r": [3.0, 0.0, 0.0]}, duration=1.0))
+    assert str(info.value) == "initial_poses.s: is required for every robot"
+    with pytest.raises(ScenarioError) as info:
+        SimulatorNode(node_name="sim3", context=ros_context, parameter_overrides=params(
+            robots=["r"], **{"initial_poses.r": [3.0, 0.0, 0.0]}, duration=1.0, simulation_rate=75.0))
+    assert str(info.value).startswith("simulation_rate: must be an integer multiple of control_rate")
+
+
+def test_every_parameter_has_a_descriptor_and_read_once_nodes_refuse_changes(ros, tmp_path):
     from formation_ros.nodes.agent import AGENT_KEYS
     from formation_ros.nodes.recorder import RecorderNode
     from formation_ros.nodes.simulator import SIM_KEYS
 
-    agent = AgentNode(context=ros_context, namespace="/r", parameter_overrides=params(**AGENT_PARAMS))
-    sim = SimulatorNode(context=ros_context, parameter_overrides=params(
-        robots=["r"], **{"initial_poses.r": [0.0, 0.0, 0.0]}, duration=1.0))
-    rec = RecorderNode(context=ros_context, parameter_overrides=params(
-        robots=["r"], output=str(tmp_path / "x.mcap")))
-    try:
-        for node, keys in ((agent, AGENT_KEYS), (sim, SIM_KEYS)):
-            for d in node.describe_parameters(list(keys)):
-                assert d.description and d.additional_constraints, d.name
-        assert [d.read_only for d in agent.describe_parameters(list(AGENT_KEYS))] == [False] * len(AGENT_KEYS)
-        res = sim.set_parameters([Parameter("cmd_timeout", value=2.0)])
-        assert not res[0].successful and sim.cmd_timeout == 0.5  # refused, not silently ignored
-        res = rec.set_parameters([Parameter("flush_period", value=2.0)])
-        assert not res[0].successful
-    finally:
-        for node in (agent, sim, rec):
-            node.destroy_node()
+    ctx = ros.context
+    agent = ros.add(AgentNode(context=ctx, namespace="/r", parameter_overrides=params(**AGENT_PARAMS)))
+    sim = ros.add(SimulatorNode(context=ctx, parameter_overrides=params(
+        robots=["r"], **{"initial_poses.r": [0.0, 0.0, 0.0]}, duration=1.0)))
+    rec = ros.add(RecorderNode(context=ctx, parameter_overrides=params(
+        robots=["r"], output=str(tmp_path / "x.mcap"))))
+    for node, keys in ((agent, AGENT_KEYS), (sim, SIM_KEYS)):
+        for d in node.describe_parameters(list(keys)):
+            assert d.description and d.additional_constraints, d.name
+    assert [d.read_only for d in agent.describe_parameters(list(AGENT_KEYS))] == [False] * len(AGENT_KEYS)
+    res = sim.set_parameters([Parameter("cmd_timeout", value=2.0)])
+    assert not res[0].successful and sim.cmd_timeout == 0.5  # refused, not silently ignored
+    res = rec.set_parameters([Parameter("flush_period", value=2.0)])
+    assert not res[0].successful

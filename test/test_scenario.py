@@ -120,6 +120,7 @@ def test_duplicate_robot_names_refused(doc):
     refuse(doc, "robots", "two robots share the name 'robot_0'")
 
 
+@pytest.mark.processes
 def test_other_structural_errors(doc):
     d = copy.deepcopy(doc)
     shared(d)["k_a"] = 2
@@ -149,6 +150,7 @@ def cli(*args):
                           capture_output=True, text=True, timeout=120)
 
 
+@pytest.mark.processes
 def test_cli_refuses_bad_scenario_with_one_line_and_exit_2(tmp_path, paper_path):
     text = paper_path.read_text().replace("circle_radius: 0.1 ", "circle_radius: -0.1 ")
     assert text != paper_path.read_text()
@@ -163,6 +165,7 @@ def test_cli_refuses_bad_scenario_with_one_line_and_exit_2(tmp_path, paper_path)
     assert "Traceback" not in r.stderr
 
 
+@pytest.mark.processes
 def test_cli_missing_file_and_broken_yaml(tmp_path):
     r = cli("simulate", str(tmp_path / "nope.yaml"))
     assert r.returncode == 2 and "cannot read the file" in r.stderr and "Traceback" not in r.stderr

@@ -129,6 +129,7 @@ def test_control_points_and_commands_are_consistent(paper):
     assert np.all(changes % paper.substeps == 0)
 
 
+@pytest.mark.processes
 def test_cli_simulate_json_shape(paper_path):
     r = subprocess.run([sys.executable, "-m", "formation_ros.cli", "simulate", str(paper_path), "--json"],
                        capture_output=True, text=True, timeout=120)
@@ -143,6 +144,7 @@ def test_cli_simulate_json_shape(paper_path):
     assert all(c["pass"] for c in out["claims"].values())
 
 
+@pytest.mark.processes
 def test_cli_table_prints_claims(paper_path):
     r = subprocess.run([sys.executable, "-m", "formation_ros.cli", "simulate", str(paper_path), "-q", "--strict"],
                        capture_output=True, text=True, timeout=120)

@@ -161,7 +161,7 @@ SIMULATOR_KEYS: dict[str, Key] = {
 
 #: ROS-only settings of the simulator section.
 SIMULATOR_NODE_KEYS: dict[str, Key] = {
-    "wait_subscribers": Key("int", 1, _at_least_one, "",
+    "min_odom_subscribers": Key("int", 1, _at_least_one, "",
                             "the run starts once each robot's odom has this many subscriptions "
                             "(2 with a recorder)", ">= 1"),
     "wait_for_recorder": Key("bool", False, None, "",

@@ -11,6 +11,7 @@ import importlib
 from builtin_interfaces.msg import Time as TimeMsg
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
+from ..core.stamps import seconds_ns, split_ns, stamp_ns
 from ..core.unicycle import planar_pose, yaw_to_quaternion
 
 __all__ = [
@@ -47,20 +48,15 @@ def pose_topic(robot: str) -> str:
     return f"/{robot}/pose"
 
 
-def stamp_ns(stamp) -> int:
-    """A ``builtin_interfaces/Time`` as integer nanoseconds."""
-    return stamp.sec * 1_000_000_000 + stamp.nanosec
-
-
 def ns_stamp(ns: int) -> TimeMsg:
     """Integer nanoseconds as a ``builtin_interfaces/Time``."""
-    sec, nanosec = divmod(int(ns), 1_000_000_000)
+    sec, nanosec = split_ns(ns)
     return TimeMsg(sec=sec, nanosec=nanosec)
 
 
 def seconds_stamp(t: float) -> TimeMsg:
     """Seconds (a simulated time) as a ``builtin_interfaces/Time``, rounded to the nanosecond."""
-    return ns_stamp(int(round(t * 1e9)))
+    return ns_stamp(seconds_ns(t))
 
 
 def odom_pose(msg) -> tuple[float, float, float] | None:

@@ -58,8 +58,8 @@ class SimulatorNode(Node):
         self.duration = v["duration"]
         self.cmd_timeout = v["cmd_timeout"]
         self.trajectory_file = v["trajectory_file"]
-        self.wait_subscribers = v["wait_subscribers"]
-        self.recorder_expected = v["wait_for_recorder"] or v["wait_subscribers"] > 1
+        self.min_odom_subscribers = v["min_odom_subscribers"]
+        self.recorder_expected = v["wait_for_recorder"] or v["min_odom_subscribers"] > 1
         self.hold = v["wait_for_recorder"]  # until /recorder/ready arrives
         substeps = substeps_of(v["simulation_rate"], v["control_rate"])
         self.fleet = Fleet([v[f"initial_poses.{r}"] for r in self.names], 1.0 / v["simulation_rate"], substeps)
@@ -135,10 +135,10 @@ class SimulatorNode(Node):
             self.get_logger().info(f"recorder ready: {msg.data}")
 
     def unmatched_robots(self) -> list[str]:
-        """Robots whose agent (and recorder, see ``wait_subscribers``) is not yet matched
+        """Robots whose agent (and recorder, see ``min_odom_subscribers``) is not yet matched
         on odom and cmd_vel."""
         return [r for r, pub, sub in zip(self.names, self.odom_pubs, self.cmd_subs)
-                if pub.get_subscription_count() < self.wait_subscribers or sub.get_publisher_count() < 1]
+                if pub.get_subscription_count() < self.min_odom_subscribers or sub.get_publisher_count() < 1]
 
     def try_start(self, now: float) -> bool:
         """Whether the run has started (starting it now if the gate opens)."""

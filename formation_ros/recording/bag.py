@@ -27,6 +27,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import BinaryIO
 
+from ..core.stamps import NS, split_ns
+
 __all__ = [
     "BagError", "message_definition", "publish_time_of", "stamp_field_first",
     "BagWriter", "BagMessage", "BagContents", "read_bag", "recover", "qos_yaml",
@@ -137,7 +139,7 @@ def publish_time_of(data: bytes, fallback: int) -> int:
         return fallback
     fmt = "<iI" if data[1] & 1 else ">iI"  # encapsulation: 0x0001 = CDR little endian
     sec, nsec = struct.unpack_from(fmt, data, 4)
-    return sec * 1_000_000_000 + nsec
+    return sec * NS + nsec
 
 
 _INFINITE = (9223372036, 854775807)  # RMW_DURATION_INFINITE, as rosbag2 writes it
@@ -149,7 +151,8 @@ def _duration(ns: int) -> dict:
         if ns == 0:
             sec, nsec = 0, 0
         return {"sec": sec, "nsec": nsec}
-    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+    sec, nsec = split_ns(ns)
+    return {"sec": sec, "nsec": nsec}
 
 
 def qos_yaml(profiles: list[dict]) -> str:

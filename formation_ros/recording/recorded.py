@@ -13,6 +13,7 @@ import numpy as np
 
 from ..core.scenario import Scenario, parse_scenario
 from ..core.schema import ScenarioError
+from ..core.stamps import stamp_ns
 from ..core.unicycle import planar_pose
 from .bag import METADATA_NAME, BagContents, BagError, read_bag
 
@@ -85,7 +86,7 @@ def load_recorded_run(path: str | Path) -> RecordedRun:
             continue
         msg = decode(m.data)
         pose = planar_pose(msg.pose.pose)
-        ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        ns = stamp_ns(msg.header.stamp)
         if pose is not None and ns not in series[i]:  # a resent step is the same sample
             series[i][ns] = pose
     common = sorted(set.intersection(*(set(s) for s in series)))

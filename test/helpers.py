@@ -1,0 +1,87 @@
+"""Helpers shared by the tests (imported as ``helpers``; fixtures live in conftest.py).
+
+Every wait has a deadline: :func:`wait_for` spins an executor, :func:`poll` checks a
+condition without one (the ROS graph from another process, a file on disk).
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import pytest
+
+__all__ = ["wait_for", "spin_for", "poll", "params", "odom_msg", "realtime_scenario", "AGENT_PARAMS"]
+
+#: The paper's law for a probe-driven agent (target at the origin, one obstacle).
+AGENT_PARAMS = dict(target=[0.0, 0.0], circle_radius=0.1, **{"obstacles.x": [1.2], "obstacles.y": [0.0],
+                    "obstacles.radius": [0.2]}, k_a=20.0, k_nu=5.0, control_point_offset=0.05,
+                    u_max=1.0, v_max=1.0, w_max=20.0)
+
+
+def wait_for(executor, condition, timeout=10.0, what="condition"):
+    """Spin ``executor`` until ``condition()``; fail the test after ``timeout`` seconds."""
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            pytest.fail(f"timed out after {timeout} s waiting for {what}")
+        executor.spin_once(timeout_sec=0.05)
+
+
+def spin_for(executor, seconds):
+    """Spin for an observation window (to check that something does NOT happen)."""
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.02)
+
+
+def poll(condition, timeout=20.0, what="condition", every=0.05, between=None):
+    """Call ``condition()`` until it is true; fail the test after ``timeout`` seconds.
+    ``between()``, when given, runs instead of sleeping between two checks."""
+    deadline = time.monotonic() + timeout
+    while True:
+        value = condition()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            pytest.fail(f"timed out after {timeout} s waiting for {what}")
+        if between is not None:
+            between()
+        else:
+            time.sleep(every)
+
+
+def params(**kw):
+    """``rclpy.parameter.Parameter`` overrides from keywords."""
+    from rclpy.parameter import Parameter
+
+    return [Parameter(k, value=v) for k, v in kw.items()]
+
+
+def odom_msg(x, y, th, stamp_ns=0):
+    """A nav_msgs/Odometry at pose (x, y, th) stamped ``stamp_ns``."""
+    from nav_msgs.msg import Odometry
+
+    from formation_ros.core.unicycle import yaw_to_quaternion
+
+    m = Odometry()
+    m.header.frame_id = "odom"
+    m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+    m.pose.pose.position.x, m.pose.pose.position.y = x, y
+    o = m.pose.pose.orientation
+    o.x, o.y, o.z, o.w = yaw_to_quaternion(th)
+    return m
+
+
+def realtime_scenario(duration=5.0):
+    """Two robots, one obstacle, real time: a small scenario for wall-clock runs."""
+    from formation_ros.core.scenario import parse_scenario
+
+    return parse_scenario({
+        "/**": {"ros__parameters": {
+            "target": [0.0, 0.0], "circle_radius": 0.5,
+            "obstacles": {"x": [1.3], "y": [0.0], "radius": [0.3]},
+            "k_a": 20.0, "k_nu": 5.0, "control_point_offset": 0.05, "u_max": 1.0, "v_max": 1.0,
+            "w_max": 20.0, "duration": duration, "robots": ["a", "b"], "mode": "realtime"}},
+        "simulator": {"ros__parameters": {"initial_poses": {
+            "a": [2.5, 0.2, math.pi], "b": [2.5, -0.3, math.pi]}}},
+    })

@@ -1,0 +1,59 @@
+"""The lock-step bookkeeping and start gate, pure (no DDS, no clock: times are given)."""
+import numpy as np
+
+from formation_ros.core.law import LawParams
+from formation_ros.core.lockstep import StartGate, StepBook
+
+
+def test_a_step_completes_when_every_awaited_robot_answers_once():
+    book = StepBook(3, step_timeout=5.0)
+    book.begin(0.0)
+    assert book.waiting() == [0, 1, 2] and not book.complete
+    assert book.answer(1) == (True, False)
+    assert book.answer(1) == (False, False)  # a second command the same step counts once
+    book.answer(0)
+    assert not book.complete and book.waiting() == [2]
+    book.answer(2)
+    assert book.complete and book.waiting() == []
+
+
+def test_a_silent_robot_becomes_absent_then_is_awaited_again_once_it_answers():
+    book = StepBook(2, step_timeout=0.5, resend_after=0.2)
+    book.begin(10.0)
+    book.answer(0)
+    assert book.to_resend(10.1) == [] and book.to_resend(10.25) == [1]
+    assert book.to_resend(10.3) == []  # not again before another resend_after
+    assert book.overdue(10.4) == []  # within step_timeout
+    assert book.overdue(10.6) == [1] and book.absent == {1} and book.complete
+    book.begin(11.0)  # the next step does not wait for the absent robot
+    assert book.waiting() == [0] and book.pending == 1
+    assert book.answer(1) == (True, True)  # it answers: back, awaited from the next step
+    assert book.absent == set() and not book.complete
+    book.answer(0)
+    assert book.complete
+    book.begin(12.0)
+    assert book.waiting() == [0, 1]
+
+
+def test_start_gate_waits_for_the_missing_until_its_timeout_then_says_why():
+    gate = StartGate(created=0.0, timeout=5.0)
+    assert gate.check(1.0, ["robot_1"], holding=False) == (False, [])
+    assert gate.check(2.0, [], holding=True) == (False, [])
+    ok, warnings = gate.check(6.0, ["robot_1"], holding=True)
+    assert ok and gate.started_at == 6.0
+    assert warnings == ["starting without agents for robot_1 (not matched in 5 s)",
+                        "starting without the recorder (not ready in 5 s)"]
+    assert gate.check(7.0, ["robot_2"], holding=True) == (True, [])  # started once, for good
+    gate = StartGate(created=0.0, timeout=5.0)
+    assert gate.check(0.1, [], holding=False) == (True, []) and gate.started_at == 0.1
+
+
+def test_law_params_compare_by_value():
+    a = LawParams(target=[0.0, 1.0], circle_radius=0.5, obstacle_centers=[[2.0, 0.0]], obstacle_radii=[0.3])
+    b = LawParams(target=np.array([0.0, 1.0]), circle_radius=0.5, obstacle_centers=[[2.0, 0.0]],
+                  obstacle_radii=[0.3])
+    assert a == b and not (a != b)
+    c = LawParams(target=[0.0, 1.0], circle_radius=0.6, obstacle_centers=[[2.0, 0.0]], obstacle_radii=[0.3])
+    assert a != c and a.same_geometry(c)
+    d = LawParams(target=[0.0, 1.5], circle_radius=0.5, obstacle_centers=[[2.0, 0.0]], obstacle_radii=[0.3])
+    assert not a.same_geometry(d)

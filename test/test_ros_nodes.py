@@ -255,3 +255,17 @@ def test_every_parameter_has_a_descriptor_and_read_once_nodes_refuse_changes(ros
     assert not res[0].successful and sim.cmd_timeout == 0.5  # refused, not silently ignored
     res = rec.set_parameters([Parameter("flush_period", value=2.0)])
     assert not res[0].successful
+
+
+def test_recorder_needs_no_robots_when_given_topics(ros, tmp_path):
+    """A recorder of named topics (no scenario) starts; robot names are still checked."""
+    from formation_ros.core.schema import ScenarioError
+    from formation_ros.nodes.recorder import RecorderNode
+
+    rec = ros.add(RecorderNode(context=ros.context, parameter_overrides=params(
+        topics=["/load/t000"], output=str(tmp_path / "t.mcap"))))
+    assert rec.explicit == ["/load/t000"]
+    with pytest.raises(ScenarioError) as info:
+        RecorderNode(node_name="rec2", context=ros.context, parameter_overrides=params(
+            robots=["a", "a"], output=str(tmp_path / "u.mcap")))
+    assert str(info.value) == "robots: two robots share the name 'a'"

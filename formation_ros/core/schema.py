@@ -126,8 +126,8 @@ RUN_KEYS: dict[str, Key] = {
     "mode": Key("string", "lockstep", _mode, "",
                 "lockstep: simulated time, the simulator waits for every agent each step; "
                 "realtime: wall-clock timers, as on real robots", "lockstep or realtime"),
-    "robots": Key("string_list", None, None, "", "names of the robots (one agent and namespace each)",
-                  "unique ROS names, at least one"),
+    "robots": Key("string_list", None, lambda x: None if x else "must name at least one robot", "",
+                  "names of the robots (one agent and namespace each)", "unique ROS names, at least one"),
     "duration": Key("float", None, positive, "s", "length of a run", "> 0"),
     "claims.min_clearance": Key("float", 0.0, nonnegative, "m",
                                 "clearance to every obstacle circle a run must keep (paper: 0.20)", ">= 0"),
@@ -256,6 +256,9 @@ def check_value(name: str, key: Key, value: Any) -> Any:
     if kind == "string_list":
         if not isinstance(value, (list, tuple)) or not all(isinstance(x, str) for x in value):
             raise ScenarioError(name, f"must be a list of strings (got {value!r})")
+        reason = key.refuse(value) if key.refuse else None
+        if reason:
+            raise ScenarioError(name, reason)
         return tuple(value)
     if kind == "string":
         if not isinstance(value, str):
@@ -323,8 +326,6 @@ def rule_obstacle_off_target_circle(v, where) -> None:
 
 def rule_robot_names(v, where) -> None:
     names = v["robots"]
-    if not names:
-        raise ScenarioError("robots", "must name at least one robot")
     seen: set[str] = set()
     for name in names:
         if not NAME_RE.match(name):

@@ -39,7 +39,7 @@ from .params import load_parameters
 __all__ = ["RecorderNode", "main", "REC_KEYS"]
 
 REC_KEYS = {**{k: RUN_KEYS[k] for k in ("robots", "mode")}, **RECORDER_KEYS}
-REC_KEYS["robots"] = dataclasses.replace(RUN_KEYS["robots"], default=[])  # optional here
+REC_KEYS["robots"] = dataclasses.replace(RUN_KEYS["robots"], default=[], refuse=None)  # optional here
 QOS_DEPTH = 100
 
 

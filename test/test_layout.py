@@ -63,6 +63,9 @@ from formation_ros.recording.recorded import load_recorded_run
 run = load_recorded_run({str(bag)!r})
 rep = score_poses(run.times, run.poses, run.names, run.scenario)
 print(json.dumps(rep.to_dict()))
+from formation_ros.cli import main  # the command line's report and plot, too
+assert main(["report", {str(bag)!r}, "--strict"]) == 0, "report"
+assert main(["plot", {str(bag)!r}, "-o", {str(tmp_path / "run.png")!r}]) == 0, "plot"
 assert not any(name.split(".")[0] in {ROS_MODULES!r} for name in sys.modules)
 """
     r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
@@ -72,7 +75,8 @@ assert not any(name.split(".")[0] in {ROS_MODULES!r} for name in sys.modules)
     from formation_ros.core.metrics import score_poses
 
     ref = score_poses(traj.times[::k], traj.poses[::k], traj.names, paper).to_dict()
-    got = json.loads(r.stdout)
+    assert (tmp_path / "run.png").stat().st_size > 10_000
+    got = json.loads(r.stdout.splitlines()[0])
     assert {c: v["pass"] for c, v in got["claims"].items()} == {c: v["pass"] for c, v in ref["claims"].items()}
     assert all(v["pass"] for v in got["claims"].values())
     for a, b in zip(got["robots"], ref["robots"], strict=True):

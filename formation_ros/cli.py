@@ -64,13 +64,57 @@ def _cmd_simulate(args) -> int:
     from .core.simulation import simulate
 
     sc = load_scenario(args.scenario)
+    _check_network_options(args)
     prog = Progress("simulate", enabled=not args.quiet)
-    traj = simulate(sc, progress=prog)
+    what = "headless simulation"
+    if args.latency or args.loss:
+        from .core.network import NetworkModel, simulate_network
+
+        net = NetworkModel.of(sc, args.latency, args.loss, args.seed, False if args.no_prediction else None)
+        traj, stats = simulate_network(sc, net, progress=prog)
+        what += (f", {1000 * args.latency:g} ms one-way latency, {100 * args.loss:g} % loss (seed {args.seed}), "
+                 f"prediction {'on' if net.prediction else 'off'}; lost {stats.odom_lost} of {stats.odom_sent} "
+                 f"odometry and {stats.cmd_lost} of {stats.cmd_sent} commands, {stats.stale_steps} agent steps "
+                 f"on a too old pose")
+    else:
+        traj = simulate(sc, progress=prog)
     k = sc.substeps  # scored at the control instants, where the simulator node publishes odometry
     report = score_poses(traj.times[::k], traj.poses[::k], traj.names, sc)
-    print_report(report, args.json,
-                 f"{sc.path}: {len(sc.robots)} robots, {sc.duration:g} s, headless simulation")
+    print_report(report, args.json, f"{sc.path}: {len(sc.robots)} robots, {sc.duration:g} s, {what}")
     return 1 if args.strict and not report.passed else 0
+
+
+def _check_network_options(args) -> None:
+    import math
+
+    if not (math.isfinite(args.latency) and 0.0 <= args.latency <= 10.0):
+        raise ScenarioError("--latency", f"must be a one-way delay from 0 to 10 s (got {args.latency})")
+    if not (math.isfinite(args.loss) and 0.0 <= args.loss < 1.0):
+        raise ScenarioError("--loss", f"must be a probability from 0 to below 1 (got {args.loss})")
+
+
+def _cmd_margin(args) -> int:
+    from .core.network import delay_margin
+
+    sc = load_scenario(args.scenario)
+    args.latency = 0.0
+    _check_network_options(args)
+    out = {}
+    for prediction in (True, False):
+        prog = Progress(f"margin, prediction {'on' if prediction else 'off'}", enabled=not args.quiet)
+        margin, failing = delay_margin(sc, args.loss, args.seed, prediction, progress=prog)
+        out["with_prediction" if prediction else "without_prediction"] = {"margin": margin, "first_failing": failing}
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    print(f"{sc.path}: delay margin (one-way latency on both links, {100 * args.loss:g} % loss, every claim PASS)")
+    for key, label in (("with_prediction", "with prediction   "), ("without_prediction", "without prediction")):
+        m, f = out[key]["margin"], out[key]["first_failing"]
+        text = "fails even without delay" if m is None else f"{1000 * m:.0f} ms"
+        more = f" (a claim fails at {1000 * f:.0f} ms)" if f is not None and m is not None else \
+            (" (the largest tried)" if m is not None else "")
+        print(f"  {label}: {text}{more}")
+    return 0
 
 
 def _cmd_run(args) -> int:
@@ -189,7 +233,23 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("simulate", help="run a scenario in the headless simulator (no DDS) and score it")
     s.add_argument("scenario", help="scenario file (ROS 2 parameters YAML)")
     _common_report_options(s)
+    s.add_argument("--latency", type=float, default=0.0, metavar="S",
+                   help="one-way delay of every odometry message and command [s] (default 0)")
+    s.add_argument("--loss", type=float, default=0.0, metavar="P",
+                   help="probability that a message is lost, on both links (default 0)")
+    s.add_argument("--seed", type=int, default=0, help="seed of the losses (default 0)")
+    s.add_argument("--no-prediction", action="store_true",
+                   help="agents act on the delayed pose as it is (no delay compensation)")
     s.set_defaults(func=_cmd_simulate)
+
+    s = sub.add_parser("margin", help="the largest network delay at which a scenario keeps every claim "
+                                      "(headless, with and without prediction)")
+    s.add_argument("scenario", help="scenario file (ROS 2 parameters YAML)")
+    s.add_argument("--loss", type=float, default=0.0, metavar="P", help="loss probability on both links")
+    s.add_argument("--seed", type=int, default=0, help="seed of the losses (default 0)")
+    s.add_argument("--json", action="store_true", help="print one JSON object")
+    s.add_argument("-q", "--quiet", action="store_true", help="no progress display")
+    s.set_defaults(func=_cmd_margin)
 
     r = sub.add_parser("run", help="run a scenario over ROS 2 (simulator node + one agent node per robot)")
     r.add_argument("scenario", help="scenario file (ROS 2 parameters YAML)")
@@ -256,7 +316,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except ScenarioError as err:
         where = getattr(args, "scenario", None)
-        prefix = f"{where}: " if where and not str(err).startswith(str(where)) else ""
+        prefix = f"{where}: " if where and not str(err).startswith(str(where)) \
+            and not err.field.startswith("--") else ""  # an option's error is not the file's
         print(f"formation-ros: error: {prefix}{err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

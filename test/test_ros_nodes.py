@@ -46,15 +46,18 @@ def test_realtime_run_converges(domain_id):
 
 def realtime_agent_with_probe(ros, odom_timeout):
     """A real-time agent on /r and a probe node in the robot's place: odometry at 20 Hz
-    while ``feeding["on"]``, every command collected in ``cmds`` as (v, w)."""
+    while ``feeding["on"]``, every command collected in ``cmds`` as (v, w).  The probe's
+    robot never moves, so the agent must not predict it forward (no delay compensation)."""
     agent = ros.add(AgentNode(context=ros.context, namespace="/r", parameter_overrides=params(
-        **AGENT_PARAMS, mode="realtime", control_rate=20.0, odom_timeout=odom_timeout)))
+        **AGENT_PARAMS, mode="realtime", control_rate=20.0, odom_timeout=odom_timeout,
+        delay_compensation=False)))
     probe = ros.probe()
     cmds = []
     probe.create_subscription(Twist, "/r/cmd_vel", lambda m: cmds.append((m.linear.x, m.angular.z)), QOS)
     pub = probe.create_publisher(Odometry, "/r/odom", QOS)
     feeding = {"on": True}
-    probe.create_timer(0.05, lambda: feeding["on"] and pub.publish(odom_msg(2.0, 0.5, math.pi)))
+    probe.create_timer(0.05, lambda: feeding["on"] and pub.publish(
+        odom_msg(2.0, 0.5, math.pi, probe.get_clock().now().nanoseconds)))  # stamped, as a driver does
     return agent, probe, cmds, feeding, ros.executor
 
 
@@ -252,7 +255,7 @@ def test_every_parameter_has_a_descriptor_and_read_once_nodes_refuse_changes(ros
             assert d.description and d.additional_constraints, d.name
     assert [d.read_only for d in agent.describe_parameters(list(AGENT_KEYS))] == [False] * len(AGENT_KEYS)
     res = sim.set_parameters([Parameter("cmd_timeout", value=2.0)])
-    assert not res[0].successful and sim.cmd_timeout == 0.5  # refused, not silently ignored
+    assert not res[0].successful and sim.cmd_timeout == pytest.approx(0.1)  # refused, not ignored
     res = rec.set_parameters([Parameter("flush_period", value=2.0)])
     assert not res[0].successful
 

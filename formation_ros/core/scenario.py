@@ -28,7 +28,7 @@ import numpy as np
 
 from .law import LawParams
 from .schema import (
-    RECORDER_KEYS, SHARED_KEYS, SIMULATOR_KEYS, SIMULATOR_NODE_KEYS, ScenarioError, apply_rules, flatten,
+    RECORDER_KEYS, SHARED_KEYS, cmd_timeout_of, SIMULATOR_KEYS, SIMULATOR_NODE_KEYS, ScenarioError, apply_rules, flatten,
     law_from_valid, read_keys, pose_key_of, rule_obstacle_off_target_circle, rule_obstacles, rule_poses,
     rule_robot_names,
 )
@@ -85,7 +85,13 @@ class Scenario:
     min_clearance = property(lambda self: self.shared["claims.min_clearance"])
     radius_tolerance = property(lambda self: self.shared["claims.radius_tolerance"])
     simulation_rate = property(lambda self: self.simulator["simulation_rate"])
-    cmd_timeout = property(lambda self: self.simulator["cmd_timeout"])
+    max_pose_age = property(lambda self: self.shared["max_pose_age"])
+    delay_compensation = property(lambda self: self.shared["delay_compensation"])
+
+    @property
+    def cmd_timeout(self) -> float:
+        """The command timeout in force (s; ``cmd_timeout: 0`` = five control periods)."""
+        return cmd_timeout_of(self.simulator["cmd_timeout"], self.control_rate)
 
     @property
     def substeps(self) -> int:

@@ -33,7 +33,7 @@ import numpy as np
 from .law import LawParams, control_point
 
 __all__ = [
-    "ScenarioError", "Key", "MODES",
+    "cmd_timeout_of", "ScenarioError", "Key", "MODES",
     "LAW_KEYS", "RUN_KEYS", "SHARED_KEYS", "SIMULATOR_KEYS", "NODE_KEYS", "SIMULATOR_NODE_KEYS",
     "RECORDER_KEYS", "POSE_KEY", "AGENT_KEYS", "SIMULATOR_NODE_PARAMS",
     "flatten", "check_value", "read_keys", "apply_rules", "validate", "pose_key_of", "law_params_from", "substeps_of", "positive", "nonnegative",
@@ -123,6 +123,12 @@ RUN_KEYS: dict[str, Key] = {
     "control_rate": Key("float", 50.0, positive, "Hz", "rate at which agents compute commands", "> 0"),
     "odom_timeout": Key("float", 0.5, positive, "s",
                         "an agent with no odometry for this long commands zero and waits", "> 0"),
+    "max_pose_age": Key("float", 0.5, positive, "s",
+                        "realtime: an agent whose latest pose is older than this (by its stamp) commands zero",
+                        "> 0"),
+    "delay_compensation": Key("bool", True, None, "",
+                              "realtime: predict the pose forward by its age from the commands sent "
+                              "(needs synchronised clocks)", "true or false"),
     "mode": Key("string", "lockstep", _mode, "",
                 "lockstep: simulated time, the simulator waits for every agent each step; "
                 "realtime: wall-clock timers, as on real robots", "lockstep or realtime"),
@@ -149,8 +155,9 @@ POSE_KEY = Key("pose", None, None, "m, m, rad", "start pose [x, y, theta] of eac
 SIMULATOR_KEYS: dict[str, Key] = {
     "simulation_rate": Key("float", 200.0, positive, "Hz",
                            "integration rate; an integer multiple of control_rate", "> 0"),
-    "cmd_timeout": Key("float", 0.5, positive, "s",
-                       "realtime: a robot whose last command is older than this stops", "> 0"),
+    "cmd_timeout": Key("float", 0.0, nonnegative, "s",
+                       "realtime: a robot whose last command is older than this stops; "
+                       "0: five control periods", ">= 0"),
     "odom_rate": Key("float", 50.0, positive, "Hz",
                      "realtime: rate of each robot's odometry (lockstep: once per step)", "> 0"),
     "step_timeout": Key("float", 5.0, positive, "s",
@@ -189,7 +196,8 @@ RECORDER_KEYS: dict[str, Key] = {
 }
 
 #: What an agent node declares: the law and its own timing.
-AGENT_KEYS: dict[str, Key] = {**LAW_KEYS, **{k: RUN_KEYS[k] for k in ("control_rate", "odom_timeout", "mode")}}
+AGENT_KEYS: dict[str, Key] = {**LAW_KEYS, **{k: RUN_KEYS[k] for k in (
+    "control_rate", "odom_timeout", "max_pose_age", "delay_compensation", "mode")}}
 
 #: What the simulator node declares (besides one ``initial_poses.<robot>`` per robot): the
 #: run, the simulated robots, and the obstacles with the offset d, so that it refuses a
@@ -200,6 +208,15 @@ SIMULATOR_NODE_PARAMS: dict[str, Key] = {
     **{k: v for k, v in SIMULATOR_KEYS.items() if "<" not in k},
     **SIMULATOR_NODE_KEYS,
 }
+
+
+#: ``cmd_timeout: 0`` means this many control periods.
+CMD_TIMEOUT_PERIODS = 5
+
+
+def cmd_timeout_of(cmd_timeout: float, control_rate: float) -> float:
+    """The command timeout in force (s): the value, or five control periods when it is 0."""
+    return cmd_timeout if cmd_timeout > 0 else CMD_TIMEOUT_PERIODS / control_rate
 
 
 def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:

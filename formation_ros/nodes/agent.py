@@ -9,7 +9,10 @@ Modes (parameter ``mode``):
 
 - ``realtime``: a timer at ``control_rate`` turns the latest odometry into a command.
   With no odometry for ``odom_timeout`` seconds it publishes one zero Twist and waits;
-  it resumes when odometry comes back.
+  it resumes when odometry comes back.  The pose it acts on is ``age`` old (its stamp
+  against this node's clock): with ``delay_compensation`` it is predicted forward to when
+  the command will act, from the commands sent (:mod:`formation_ros.core.prediction`);
+  a pose older than ``max_pose_age`` gives a zero command and a warning instead.
 - ``lockstep``: it answers each new odometry message (by stamp) with one command, at
   once; time is the simulator's ``/clock`` (``use_sim_time``).
 
@@ -17,6 +20,7 @@ Modes (parameter ``mode``):
 """
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -25,6 +29,7 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 
 from ..core.law import control_one, control_point, side_sign
+from ..core.prediction import CommandLog, predict
 from ..core.schema import AGENT_KEYS, law_from_valid
 from ..core.unicycle import yaw_to_quaternion
 from .interfaces import CMD_QOS, ODOM_QOS, POSE_QOS, odom_pose, stamp_ns
@@ -43,6 +48,11 @@ class AgentNode(Node):
         self.law = law_from_valid(values)
         self.mode = values["mode"]
         self.odom_timeout = values["odom_timeout"]
+        self.max_pose_age = values["max_pose_age"]
+        self.delay_compensation = values["delay_compensation"]
+        self.log = CommandLog()  # realtime: the commands sent, for delay compensation
+        self.pose_age = 0.0  # realtime: age (s) of the pose the last command was computed on
+        self.stale_steps = 0  # realtime: control periods with a pose older than max_pose_age
 
         self.pose = None  # latest (x, y, theta) from odometry (m, m, rad)
         self.sign = None  # side sign per obstacle, fixed from the first control point
@@ -78,6 +88,7 @@ class AgentNode(Node):
         rate_changed = "control_rate" in changed or new["mode"] != self.mode
         self.law = law
         self.mode, self.odom_timeout = new["mode"], new["odom_timeout"]
+        self.max_pose_age, self.delay_compensation = new["max_pose_age"], new["delay_compensation"]
         if geometry_changed and self.pose is not None:
             self.sign = self._side_sign(self.pose)  # new problem: sides from where the robot is now
         if rate_changed:
@@ -116,20 +127,46 @@ class AgentNode(Node):
     def _on_timer(self) -> None:
         if self.pose is None:
             return
-        age = (self.get_clock().now() - self.last_odom_rx).nanoseconds * 1e-9
-        if age > self.odom_timeout:
+        now = self.get_clock().now()
+        silent = (now - self.last_odom_rx).nanoseconds * 1e-9
+        if silent > self.odom_timeout:
             if not self.stopped:
                 self.stopped = True
                 self.cmd_pub.publish(Twist())
                 self.get_logger().warning(
-                    f"no odometry for {age:.2f} s (> odom_timeout {self.odom_timeout:g} s): stopped, waiting")
+                    f"no odometry for {silent:.2f} s (> odom_timeout {self.odom_timeout:g} s): stopped, waiting")
             return
-        self.publish_command()
+        now_s = now.nanoseconds * 1e-9
+        stamp_s = stamp_ns(self._stamp) * 1e-9
+        if stamp_s == 0.0:  # an unstamped pose: its age is unknown
+            self.get_logger().warning("odometry carries no stamp: max_pose_age and delay compensation "
+                                      "cannot apply", once=True)
+            stamp_s = now_s
+        age = max(0.0, now_s - stamp_s)  # a stamp from the future (clock skew): taken as fresh
+        self.pose_age = age
+        if age > self.max_pose_age:
+            self.stale_steps += 1
+            self.cmd_pub.publish(Twist())
+            self.log.add(now_s, 0.0, 0.0)
+            self.get_logger().warning(
+                f"the pose is {age:.3f} s old (> max_pose_age {self.max_pose_age:g} s): commanding zero",
+                throttle_duration_sec=1.0)
+            return
+        pose = self.pose
+        if self.delay_compensation and age > 0.0:
+            pose = predict(pose, stamp_s, now_s + age, self.log, age)
+        v, w = self.publish_command(pose)
+        self.log.add(now_s, v, w)
 
-    def publish_command(self) -> None:
-        """Compute the law on the latest pose and publish ``cmd_vel`` and ``pose``."""
-        x, y, th = self.pose
+    def publish_command(self, pose=None) -> tuple[float, float]:
+        """Compute the law on ``pose`` (default: the latest measured one) and publish
+        ``cmd_vel`` and ``pose`` (the measured control point); returns ``(v, w)``."""
+        x, y, th = self.pose if pose is None else pose
         v, w, qx, qy = control_one(x, y, th, self.sign, self.law)
+        if pose is not None:
+            x, y, th = self.pose
+            d = self.law.control_point_offset
+            qx, qy = x + d * math.cos(th), y + d * math.sin(th)
         cmd = self._cmd_msg  # reused: publish() serialises at once
         cmd.linear.x, cmd.angular.z = v, w
         self.cmd_pub.publish(cmd)
@@ -143,6 +180,7 @@ class AgentNode(Node):
         msg.pose.position.x, msg.pose.position.y = qx, qy
         _, _, msg.pose.orientation.z, msg.pose.orientation.w = yaw_to_quaternion(th)
         self.pose_pub.publish(msg)
+        return v, w
 
     def destroy_node(self):
         if self.dropped:

@@ -33,7 +33,7 @@ from rosgraph_msgs.msg import Clock
 
 from ..core.fleet import Fleet
 from ..core.lockstep import StartGate, StepBook
-from ..core.schema import SIMULATOR_NODE_PARAMS, substeps_of
+from ..core.schema import SIMULATOR_NODE_PARAMS, cmd_timeout_of, substeps_of
 from .interfaces import (
     CLOCK_QOS, CLOCK_TOPIC, CMD_QOS, LATCHED_QOS, ODOM_QOS, READY_TOPIC, cmd_topic, odom_topic,
     seconds_stamp, set_planar_pose, stamp_ns,
@@ -56,7 +56,7 @@ class SimulatorNode(Node):
         self.n = len(self.names)
         self.mode = v["mode"]
         self.duration = v["duration"]
-        self.cmd_timeout = v["cmd_timeout"]
+        self.cmd_timeout = cmd_timeout_of(v["cmd_timeout"], v["control_rate"])
         self.trajectory_file = v["trajectory_file"]
         self.min_odom_subscribers = v["min_odom_subscribers"]
         self.recorder_expected = v["wait_for_recorder"] or v["min_odom_subscribers"] > 1
@@ -275,15 +275,30 @@ class RealtimeDriver:
 
     def __init__(self, node: SimulatorNode, v: dict):
         self.node = node
-        self.cmd_timeout = v["cmd_timeout"]
+        self.cmd_timeout = node.cmd_timeout
         self.odom_period = 1.0 / v["odom_rate"]
         self.cmd_rx = np.full(node.n, -math.inf)  # monotonic time of each robot's last command
+        self.timed_out = np.zeros(node.n, dtype=bool)  # stopped by cmd_timeout since its last command
+        self.timeouts = np.zeros(node.n, dtype=int)  # how often each robot was stopped so
         self._last_tick = None
         self._last_odom_t = -math.inf
         self.timer = node.create_timer(node.fleet.dt, self._tick)
 
     def on_command(self, i: int) -> None:
         self.cmd_rx[i] = time.monotonic()
+
+    def _log_timeouts(self, stale, changed, now: float) -> None:
+        """Say when a robot is stopped for want of commands, and when it drives again."""
+        for i in np.nonzero(changed)[0]:
+            name = self.node.names[i]
+            if stale[i] and math.isfinite(self.cmd_rx[i]):
+                self.timeouts[i] += 1
+                self.node.get_logger().warning(
+                    f"{name}: no command for {now - self.cmd_rx[i]:.2f} s (> cmd_timeout "
+                    f"{self.cmd_timeout:g} s): stopped")
+            elif not stale[i]:
+                self.node.get_logger().info(f"{name}: commands again: driving")
+        self.timed_out = stale.copy()
 
     def _tick(self) -> None:
         node, fleet = self.node, self.node.fleet
@@ -294,7 +309,11 @@ class RealtimeDriver:
             return
         dt = fleet.dt if self._last_tick is None else min(now - self._last_tick, self.cmd_timeout)
         self._last_tick = now
-        fleet.stop(now - self.cmd_rx > self.cmd_timeout)
+        stale = now - self.cmd_rx > self.cmd_timeout
+        fleet.stop(stale)
+        changed = stale != self.timed_out
+        if changed.any():
+            self._log_timeouts(stale, changed, now)
         fleet.advance(dt)
         if fleet.t - self._last_odom_t >= self.odom_period - 1e-9:
             self._last_odom_t = fleet.t

@@ -39,6 +39,7 @@ setup(
             "simulator = formation_ros.nodes.executables:simulator",
             "recorder = formation_ros.nodes.executables:recorder",
             "replay = formation_ros.nodes.executables:replay",
+            "relay = formation_ros.nodes.executables:relay",
         ],
     },
 )

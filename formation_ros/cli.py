@@ -84,6 +84,10 @@ def _cmd_simulate(args) -> int:
     return 1 if args.strict and not report.passed else 0
 
 
+#: ``run`` exit code when a node died during the run and it went on without it.
+EXIT_DEGRADED = 3
+
+
 def _check_network_options(args) -> None:
     import math
 
@@ -129,6 +133,10 @@ def _cmd_run(args) -> int:
             raise ScenarioError("--duration", f"must be > 0 (got {args.duration})")
         sc = sc.with_values(duration=args.duration)
     mode = args.mode or sc.mode
+    _check_network_options(args)
+    if (args.latency or args.loss) and mode != "realtime":
+        raise ScenarioError("--latency", "a delayed or lossy network needs --mode realtime (lock-step "
+                                         "time waits for every message)")
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     prog = Progress("run", enabled=not args.quiet)
     layout = "one process per node" if args.processes else "one process"
@@ -136,17 +144,25 @@ def _cmd_run(args) -> int:
         print(f"run: {len(sc.robots)} agents + simulator over DDS, {mode}, {layout}", file=sys.stderr)
     try:
         opts = RunOptions(mode=mode, domain=args.domain, executor=args.executor, progress=prog,
-                          log_level="info" if args.verbose else "warn", bag=args.bag)
+                          log_level="info" if args.verbose else "warn", bag=args.bag,
+                          latency=args.latency, loss=args.loss, seed=args.seed,
+                          allow_missing_agents=args.allow_missing_agents,
+                          discovery_range=args.discovery_range, static_peers=tuple(args.static_peers or ()))
         res = (run_processes if args.processes else run_in_process)(sc, opts)
     except RunError as err:
         print(f"formation-ros: error: {err}", file=sys.stderr)
         return 1
     report = score_poses(res.odom_times, res.odom_poses, res.names, sc)
     dropped = int(res.dropped.sum())
+    net = (f", relay: {1000 * args.latency:g} ms one-way, {100 * args.loss:g} % loss" if opts.relayed else "")
+    lost = f", DEGRADED: {', '.join(res.lost_nodes)} died during the run" if res.lost_nodes else ""
     print_report(report, args.json,
                  f"{sc.path}: {len(sc.robots)} robots, {res.odom_times[-1]:.2f} s, DDS {mode} ({layout}), "
-                 f"{res.wall_time:.1f} s wall" + (f", {dropped} non-finite commands dropped" if dropped else ""))
-    return 1 if args.strict and not report.passed else 0
+                 f"{res.wall_time:.1f} s wall" + (f", {dropped} non-finite commands dropped" if dropped else "")
+                 + net + lost)
+    if args.strict and not report.passed:
+        return 1
+    return EXIT_DEGRADED if res.lost_nodes else 0
 
 
 def _cmd_report(args) -> int:
@@ -263,6 +279,17 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("-v", "--verbose", action="store_true", help="the nodes' INFO log lines too (default: warnings)")
     r.add_argument("--bag", metavar="FILE.mcap", help="record the run to this MCAP file (a recorder node)")
     _common_report_options(r)
+    r.add_argument("--latency", type=float, default=0.0, metavar="S",
+                   help="realtime: a relay node delays every odometry message and command by S seconds")
+    r.add_argument("--loss", type=float, default=0.0, metavar="P",
+                   help="realtime: the relay drops each message with probability P")
+    r.add_argument("--seed", type=int, default=0, help="seed of the relay's losses (default 0)")
+    r.add_argument("--allow-missing-agents", action="store_true",
+                   help="start after step_timeout without agents that are not matched (default: an error)")
+    r.add_argument("--discovery-range", choices=["LOCALHOST", "SUBNET", "SYSTEM_DEFAULT", "OFF"],
+                   help="ROS_AUTOMATIC_DISCOVERY_RANGE of the nodes (default: the environment's, else LOCALHOST)")
+    r.add_argument("--static-peers", nargs="+", metavar="ADDRESS",
+                   help="ROS_STATIC_PEERS of the nodes: hosts to discover beyond the range")
     r.set_defaults(func=_cmd_run)
 
     s = sub.add_parser("report", help="score a recorded run (the scenario is read from inside the file)")

@@ -45,7 +45,8 @@ class RunError(RuntimeError):
 class RunResult:
     """A finished run: the simulator's ``times (T,)`` s and ``poses (T, n, 3)`` at every
     integration step, the published odometry ``odom_times (K,)``, ``odom_poses (K, n, 3)``
-    (what is scored and recorded), per-robot dropped commands."""
+    (what is scored and recorded), per-robot dropped commands, and the nodes that died
+    during the run (``lost_nodes``: the run went on without them)."""
 
     times: np.ndarray
     poses: np.ndarray
@@ -55,6 +56,7 @@ class RunResult:
     wall_time: float
     odom_times: np.ndarray = None
     odom_poses: np.ndarray = None
+    lost_nodes: list[str] = field(default_factory=list)  # died during the run (a degraded run)
 
     def control_points(self, d: float) -> np.ndarray:
         return control_point(self.poses, d)
@@ -68,7 +70,13 @@ class RunOptions:
     (default: the scenario's ``domain_id``, ``ROS_DOMAIN_ID``, 0); ``executor``: events or
     single; ``progress(done, total, text)``; ``timeout``: wall seconds before the run is
     declared stuck; ``log_level``: the nodes' (debug, info, warn, error); ``bag``: record
-    the run to this MCAP file."""
+    the run to this MCAP file; ``latency`` (s, one-way) and ``loss`` (probability): put a
+    relay node between the robots and the agents that delays and drops messages
+    (``seed``); ``allow_missing_agents``: start without agents that are not matched
+    within ``step_timeout`` instead of failing; ``discovery_range`` (LOCALHOST, SUBNET,
+    SYSTEM_DEFAULT, OFF) and ``static_peers`` (addresses): how the nodes find each other
+    (``ROS_AUTOMATIC_DISCOVERY_RANGE``, ``ROS_STATIC_PEERS``; default LOCALHOST unless the
+    environment says otherwise)."""
 
     mode: str | None = None
     domain: int | None = None
@@ -77,6 +85,26 @@ class RunOptions:
     timeout: float | None = None
     log_level: str = "warn"
     bag: str | None = None
+    latency: float = 0.0
+    loss: float = 0.0
+    seed: int = 0
+    allow_missing_agents: bool = False
+    discovery_range: str | None = None
+    static_peers: tuple[str, ...] = ()
+
+    @property
+    def relayed(self) -> bool:
+        return self.latency > 0.0 or self.loss > 0.0
+
+    def environment(self, env) -> dict:
+        """``env`` with the discovery settings of these options."""
+        env = dict(env)
+        if self.discovery_range:
+            env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = self.discovery_range
+        env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        if self.static_peers:
+            env["ROS_STATIC_PEERS"] = ";".join(self.static_peers)
+        return env
 
 
 @dataclass
@@ -87,24 +115,39 @@ class NodeSpec:
     executable: str
     namespace: str = ""
     parameters: dict[str, Any] = field(default_factory=dict)
+    remaps: dict[str, str] = field(default_factory=dict)
 
     @property
     def label(self) -> str:
         return self.namespace.strip("/") or self.executable
 
 
-def plan_nodes(scenario: Scenario, mode: str, bag: str | None = None) -> list[NodeSpec]:
+#: Namespace of the agents' side of a relay.
+RELAY_PREFIX = "/net"
+
+
+def plan_nodes(scenario: Scenario, mode: str, bag: str | None = None,
+               options: RunOptions | None = None) -> list[NodeSpec]:
     """The nodes of a run, in start order: the recorder (first, so that the simulator can
-    wait for it), one agent per robot, the simulator.  Their parameters are the
-    scenario file's plus these overrides."""
+    wait for it), the relay (with a latency or loss), one agent per robot, the simulator.
+    Their parameters are the scenario file's plus these overrides."""
+    opts = options or RunOptions()
     nodes = []
     if bag is not None:
         nodes.append(NodeSpec("recorder", parameters={"mode": mode, "output": str(bag)}))
+    if opts.relayed:
+        nodes.append(NodeSpec("relay", parameters={"robots": list(scenario.names), "delay": opts.latency,
+                                                   "loss": opts.loss, "seed": opts.seed,
+                                                   "prefix": RELAY_PREFIX}))
     for name in scenario.names:
-        nodes.append(NodeSpec("agent", f"/{name}", {"mode": mode, "use_sim_time": mode == "lockstep"}))
+        remaps = ({"odom": f"{RELAY_PREFIX}/{name}/odom", "cmd_vel": f"{RELAY_PREFIX}/{name}/cmd_vel"}
+                  if opts.relayed else {})
+        nodes.append(NodeSpec("agent", f"/{name}", {"mode": mode, "use_sim_time": mode == "lockstep"}, remaps))
     sim = {"mode": mode}
     if bag is not None:  # start once the recorder has matched everything, and it the simulator
         sim.update(min_odom_subscribers=2, wait_for_recorder=True)
+    if opts.allow_missing_agents:
+        sim["allow_missing_agents"] = True
     nodes.append(NodeSpec("simulator", parameters=sim))
     return nodes
 
@@ -161,11 +204,14 @@ def run_in_process(scenario: Scenario, options: RunOptions | None = None,
     from .nodes.agent import AgentNode
     from .nodes.process import make_executor, spin_until
     from .nodes.recorder import RecorderNode
+    from .nodes.relay import RelayNode
     from .nodes.simulator import SimulatorNode
 
     opts = options or RunOptions()
     mode = opts.mode or scenario.mode
-    classes = {"agent": AgentNode, "simulator": SimulatorNode, "recorder": RecorderNode}
+    classes = {"agent": AgentNode, "simulator": SimulatorNode, "recorder": RecorderNode, "relay": RelayNode}
+    if opts.discovery_range or opts.static_peers:  # read by the middleware when the context starts
+        os.environ.update(opts.environment(os.environ))
     ctx = Context()
     rclpy.init(context=ctx, domain_id=resolve_domain(scenario, opts.domain), args=[])
     nodes = []
@@ -173,13 +219,14 @@ def run_in_process(scenario: Scenario, options: RunOptions | None = None,
     try:
         level = getattr(LoggingSeverity, opts.log_level.upper())
         sim, agents, recorder = None, [], None
-        for spec in plan_nodes(scenario, mode, opts.bag):
-            values = {**_file_values(scenario, spec.executable), **spec.parameters}
+        for spec in plan_nodes(scenario, mode, opts.bag, opts):
+            values = node_values(scenario, spec)
             kwargs = {}
             if spec.executable == "recorder":
-                values = {**scenario.recorder, "robots": list(scenario.names), **spec.parameters}
                 values.pop("scenario_file", None)
                 kwargs = dict(scenario_text=scenario.text, scenario_path=scenario.path)
+            if spec.remaps:
+                kwargs["cli_args"] = ["--ros-args"] + [a for k, v in spec.remaps.items() for a in ("-r", f"{k}:={v}")]
             set_logger_level(f"{spec.namespace.strip('/')}.agent" if spec.namespace else spec.executable, level)
             node = classes[spec.executable](context=ctx, namespace=spec.namespace or None,
                                             parameter_overrides=to_parameters(values), **kwargs)
@@ -188,7 +235,7 @@ def run_in_process(scenario: Scenario, options: RunOptions | None = None,
                 agents.append(node)
             elif spec.executable == "simulator":
                 sim = node
-            else:
+            elif spec.executable == "recorder":
                 recorder = node
         ex = make_executor(opts.executor, ctx)
         for node in nodes:
@@ -209,6 +256,8 @@ def run_in_process(scenario: Scenario, options: RunOptions | None = None,
             spin_until(ex, finished, ctx, timeout=0.2)
         if not sim.done:
             raise KeyboardInterrupt
+        if sim.failed:
+            raise RunError(sim.failed)
         if recorder is not None:
             _drain(ex, ctx, recorder, sim, agents)
         times, poses = sim.trajectory()
@@ -261,15 +310,53 @@ def _ros_value(v: Any) -> str:
     return str(v)
 
 
-def command_line(spec: NodeSpec, scenario: Scenario, log_level: str = "warn") -> list[str]:
-    """The command line that starts ``spec`` with the scenario file (what ``ros2 run``
-    would run)."""
+def node_values(scenario: Scenario, spec: NodeSpec) -> dict[str, Any]:
+    """Every parameter value node ``spec`` runs with: the scenario's (``/**`` plus the node's
+    own section) and the run's overrides, which win."""
+    if spec.executable == "relay":
+        return dict(spec.parameters)
+    values = {**_file_values(scenario, spec.executable), **spec.parameters}
+    if spec.executable == "recorder":
+        values["robots"] = list(scenario.names)
+    return values
+
+
+def node_parameters_file(scenario: Scenario, spec: NodeSpec) -> str:
+    """A ROS 2 parameters file holding exactly :func:`node_values` for every node (``/**``),
+    so that nothing in a scenario file's node sections outranks the run's own values
+    (in ROS 2 a node's section of a parameters file beats a ``-p`` given on the command
+    line).  Empty lists are left out (their type cannot be told; every list key defaults
+    to empty)."""
+    import yaml
+
+    tree: dict[str, Any] = {}
+    for name, value in node_values(scenario, spec).items():
+        if isinstance(value, (list, tuple)):
+            if not value:
+                continue
+            value = list(value)
+        *path, last = name.split(".")
+        node = tree
+        for part in path:
+            node = node.setdefault(part, {})
+        node[last] = value
+    return yaml.safe_dump({"/**": {"ros__parameters": tree}}, sort_keys=False)
+
+
+def command_line(spec: NodeSpec, scenario: Scenario, log_level: str = "warn",
+                 params_file: str | Path | None = None) -> list[str]:
+    """The command line that starts ``spec``: with ``params_file`` (a
+    :func:`node_parameters_file`) alone, or with the scenario's own file and the run's
+    overrides as ``-p`` (what a user types with ``ros2 run``)."""
     cmd = executable(spec.executable) + ["--ros-args", "--log-level", log_level,
-                                         "--params-file", str(Path(scenario.path).resolve())]
+                                         "--params-file", str(Path(params_file or scenario.path).resolve())]
     if spec.namespace:
         cmd += ["-r", f"__ns:={spec.namespace}"]
-    for k, v in spec.parameters.items():
-        cmd += ["-p", f"{k}:={_ros_value(v)}"]
+    for k, v in spec.remaps.items():
+        cmd += ["-r", f"{k}:={v}"]
+    if params_file is None:
+        for k, v in spec.parameters.items():
+            cmd += ["-p", f"{k}:={_ros_value(v)}"]
     return cmd
 
 
@@ -352,20 +439,21 @@ def run_processes(scenario: Scenario, options: RunOptions | None = None, log=Non
     progress = opts.progress
     tmp = Path(tempfile.mkdtemp(prefix="formation_ros_run_"))
     traj = tmp / "trajectory.npz"
-    env = dict(os.environ)
+    env = opts.environment(os.environ)
     env["ROS_DOMAIN_ID"] = str(resolve_domain(scenario, opts.domain))
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     env.setdefault("PYTHONWARNINGS", "ignore::DeprecationWarning")  # libraries' import-time noise
     if opts.executor:
         env["FORMATION_ROS_EXECUTOR"] = opts.executor
     # the nodes' log lines (stderr) go to this process's stderr; their stdout is not ours
     out, err = (log, log) if log is not None else (subprocess.DEVNULL, None)
-    specs = plan_nodes(scenario, mode, opts.bag)
+    scenario_file = tmp / "scenario.yaml"  # what the recorder stores: the values this run uses
+    scenario_file.write_text(scenario.text)
+    specs = plan_nodes(scenario, mode, opts.bag, opts)
     for spec in specs:
         if spec.executable == "simulator":
             spec.parameters["trajectory_file"] = str(traj)
         elif spec.executable == "recorder":
-            spec.parameters["scenario_file"] = str(Path(scenario.path).resolve())
+            spec.parameters["scenario_file"] = str(scenario_file)
     t0 = time.monotonic()
     old_term = signal.getsignal(signal.SIGTERM)
 
@@ -382,7 +470,9 @@ def run_processes(scenario: Scenario, options: RunOptions | None = None, log=Non
         if progress is not None and mode == "lockstep":
             watch = _ClockWatch(int(env["ROS_DOMAIN_ID"]))
         for spec in specs:
-            started.append((spec, subprocess.Popen(command_line(spec, scenario, opts.log_level), env=env,
+            params_file = tmp / f"{spec.label}.yaml"
+            params_file.write_text(node_parameters_file(scenario, spec))
+            started.append((spec, subprocess.Popen(command_line(spec, scenario, opts.log_level, params_file), env=env,
                                                    stdout=out, stderr=err, stdin=subprocess.DEVNULL,
                                                    start_new_session=True)))
         sim = next(p for s, p in started if s.executable == "simulator")
@@ -392,6 +482,7 @@ def run_processes(scenario: Scenario, options: RunOptions | None = None, log=Non
             on_start([sim.pid] + [p.pid for _, p in agents] + ([recorder.pid] if recorder else []))
         deadline = t0 + (opts.timeout or _deadline(scenario, mode))
         agents_stopping = False
+        lost: list[str] = []  # nodes that died during the run: it goes on without them
         while sim.poll() is None:
             if traj.is_file() and not agents_stopping:  # the run is over: stop the agents at
                 agents_stopping = True  # once, before their odometry goes stale
@@ -399,11 +490,14 @@ def run_processes(scenario: Scenario, options: RunOptions | None = None, log=Non
                     _signal_group(p, signal.SIGTERM)
             if time.monotonic() > deadline:
                 raise RunError(f"the simulator process did not finish within {deadline - t0:.0f} s")
-            for spec, p in agents:
-                if p.poll() is not None and not agents_stopping:
-                    raise RunError(f"the agent process of {spec.label} exited early (code {p.returncode})")
-            if recorder is not None and recorder.poll() is not None:
-                raise RunError(f"the recorder process exited early (code {recorder.returncode})")
+            for spec, p in started:
+                if spec is not None and spec.executable != "simulator" and p.poll() is not None \
+                        and not (agents_stopping and spec.executable == "agent") and spec.label not in lost:
+                    what = f"the {spec.executable} process" + (
+                        f" of {spec.label}" if spec.executable == "agent" else "")
+                    lost.append(spec.label)
+                    print(f"formation-ros: warning: {what} exited during the run (code {p.returncode}); "
+                          f"the run goes on without it", file=sys.stderr)
             if progress is not None and mode == "realtime":
                 progress(time.monotonic() - t0, scenario.duration, f"{time.monotonic() - t0:5.1f} s wall")
             if watch is not None:
@@ -417,7 +511,7 @@ def run_processes(scenario: Scenario, options: RunOptions | None = None, log=Non
             progress(1, 1)
         data = np.load(traj)
         return RunResult(data["times"], data["poses"], tuple(scenario.names), mode, data["dropped"],
-                         time.monotonic() - t0, data["odom_times"], data["odom_poses"])
+                         time.monotonic() - t0, data["odom_times"], data["odom_poses"], lost)
     finally:
         if watch is not None:
             watch.close()

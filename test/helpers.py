@@ -5,12 +5,14 @@ condition without one (the ROS graph from another process, a file on disk).
 """
 from __future__ import annotations
 
+import glob
 import math
 import time
 
 import pytest
 
-__all__ = ["wait_for", "spin_for", "poll", "params", "odom_msg", "realtime_scenario", "AGENT_PARAMS"]
+__all__ = ["wait_for", "spin_for", "poll", "params", "odom_msg", "realtime_scenario", "AGENT_PARAMS",
+           "alive", "children_of", "process_with"]
 
 #: The paper's law for a probe-driven agent (target at the origin, one obstacle).
 AGENT_PARAMS = dict(target=[0.0, 0.0], circle_radius=0.1, **{"obstacles.x": [1.2], "obstacles.y": [0.0],
@@ -85,3 +87,44 @@ def realtime_scenario(duration=5.0):
         "simulator": {"ros__parameters": {"initial_poses": {
             "a": [2.5, 0.2, math.pi], "b": [2.5, -0.3, math.pi]}}},
     })
+
+
+def alive(pid):
+    """True while ``pid`` exists and is not a zombie."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(") ")[1][0] != "Z"
+    except (FileNotFoundError, ProcessLookupError, IndexError):
+        return False
+
+
+def children_of(pid):
+    """The pids whose parent is ``pid`` (from /proc)."""
+    out = []
+    for stat in glob.glob("/proc/[0-9]*/stat"):
+        try:
+            with open(stat) as f:
+                parts = f.read().split(") ")[1].split()
+            if int(parts[1]) == pid:
+                out.append(int(stat.split("/")[2]))
+        except (OSError, IndexError, ValueError):
+            pass
+    return out
+
+
+def process_with(root_pid, text):
+    """A descendant of ``root_pid`` whose command line contains ``text``, or None."""
+    todo, seen = [root_pid], set()
+    while todo:
+        pid = todo.pop()
+        if pid in seen:
+            continue
+        seen.add(pid)
+        try:
+            with open(f"/proc/{pid}/cmdline", "rb") as f:
+                if pid != root_pid and text in f.read().replace(b"\0", b" ").decode(errors="replace"):
+                    return pid
+        except OSError:
+            pass
+        todo.extend(children_of(pid))
+    return None

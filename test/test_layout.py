@@ -92,7 +92,7 @@ def test_the_no_ros_check_does_block_ros(tmp_path):
     assert r.returncode != 0 and "ROS is not installed here: " in r.stderr
 
 
-NODE_MODULES = {"agent", "simulator", "recorder", "replay"}
+NODE_MODULES = {"agent", "simulator", "recorder", "replay", "relay"}
 
 
 def imported_modules(path: Path, text: str | None = None) -> set[str]:

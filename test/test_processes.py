@@ -17,29 +17,9 @@ from formation_ros.runner import RunOptions, run_processes
 from formation_ros.core.simulation import simulate
 
 
+from helpers import alive, children_of  # noqa: E402
+
 pytestmark = pytest.mark.processes
-
-
-def alive(pid):
-    """True while ``pid`` exists and is not a zombie."""
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().split(") ")[1][0] != "Z"
-    except (FileNotFoundError, ProcessLookupError, IndexError):
-        return False
-
-
-def children_of(pid):
-    out = []
-    for stat in glob.glob("/proc/[0-9]*/stat"):
-        try:
-            with open(stat) as f:
-                parts = f.read().split(") ")[1].split()
-            if int(parts[1]) == pid:
-                out.append(int(stat.split("/")[2]))
-        except (OSError, IndexError, ValueError):
-            pass
-    return out
 
 
 def test_processes_layout_runs_the_paper_scenario_and_leaves_nothing(paper, domain_id, shm_clean):

@@ -196,7 +196,7 @@ def test_lockstep_missing_agent_does_not_hang(ros):
     shared = dict(AGENT_PARAMS, robots=["a", "b"], mode="lockstep", duration=0.4, control_rate=50.0)
     sim = ros.add(SimulatorNode(context=ctx, parameter_overrides=params(
         **shared, **{"initial_poses.a": [2.0, 0.5, math.pi], "initial_poses.b": [2.0, -0.5, math.pi]},
-        step_timeout=0.5)))
+        step_timeout=0.5, allow_missing_agents=True)))  # b's agent never comes: start without it
     ros.add(AgentNode(context=ctx, namespace="/a", parameter_overrides=params(
         **{k: v for k, v in shared.items() if k != "robots" and k != "duration"}, use_sim_time=True)))
     wait_for(ros.executor, lambda: sim.done, timeout=20.0, what="the run to end without agent b")

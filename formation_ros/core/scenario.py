@@ -105,11 +105,12 @@ class Scenario:
 
     def with_values(self, **shared) -> "Scenario":
         """The same scenario with some shared values changed (e.g. ``duration``), checked
-        by the same validator as a file."""
+        by the same validator as a file; its ``text`` is then the YAML of the new values
+        (what a recording stores and what node processes read)."""
         doc = {SHARED: {"ros__parameters": {**self.shared, **shared}},
                SIMULATOR: {"ros__parameters": dict(self.simulator)},
                RECORDER: {"ros__parameters": dict(self.recorder)}}
-        return parse_scenario(_plain(doc), text=self.text, path=self.path)
+        return parse_scenario(_plain(doc), path=self.path)  # its text: the new values as YAML
 
 
 def _plain(doc):

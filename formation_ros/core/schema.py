@@ -171,6 +171,9 @@ SIMULATOR_NODE_KEYS: dict[str, Key] = {
     "min_odom_subscribers": Key("int", 1, _at_least_one, "",
                             "the run starts once each robot's odom has this many subscriptions "
                             "(2 with a recorder)", ">= 1"),
+    "allow_missing_agents": Key("bool", False, None, "",
+                                "start after step_timeout even when some agents are not matched "
+                                "(otherwise that is an error and the simulator exits)", "true or false"),
     "wait_for_recorder": Key("bool", False, None, "",
                              "hold the start until a recorder announces on /recorder/ready that it "
                              "has matched every topic", "true or false"),

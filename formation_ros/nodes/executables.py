@@ -9,7 +9,7 @@ import importlib
 import signal
 import sys
 
-__all__ = ["agent", "simulator", "recorder", "replay"]
+__all__ = ["agent", "simulator", "recorder", "replay", "relay"]
 
 
 _interrupted = []
@@ -48,6 +48,10 @@ def recorder() -> int:
 
 def replay() -> int:
     return _run("replay")
+
+
+def relay() -> int:
+    return _run("relay")
 
 
 if __name__ == "__main__":  # pragma: no cover

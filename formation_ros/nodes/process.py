@@ -67,11 +67,12 @@ def wait_delivered(publishers, timeout: float = 3.0) -> bool:
 
 
 def run_node(cls, args=None, until: Callable | None = None, body: Callable | None = None,
-             on_exit: Callable | None = None) -> int:
+             on_exit: Callable | None = None, exit_code: Callable | None = None) -> int:
     """Run one node class as a process: exit code 0 on Ctrl-C/SIGTERM or when
     ``until(node)`` holds, 2 with one line on a parameter error.  ``body(node)``, when
     given, replaces the spin loop (the replay publishes on its own schedule);
-    ``on_exit(node)`` runs once the loop ended by ``until`` (e.g. to wait for delivery)."""
+    ``on_exit(node)`` runs once the loop ended by ``until`` (e.g. to wait for delivery);
+    ``exit_code(node)`` is the exit code then (default 0)."""
     import re
     import warnings
 
@@ -87,6 +88,7 @@ def run_node(cls, args=None, until: Callable | None = None, body: Callable | Non
         print(f"{prog}: error: --ros-args: {reason}", file=sys.stderr)
         return 2
     node = None
+    code = 0
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
@@ -105,8 +107,10 @@ def run_node(cls, args=None, until: Callable | None = None, body: Callable | Non
         else:
             executor = make_executor()
             executor.add_node(node)
-            if spin_until(executor, (lambda: until(node)) if until else (lambda: False)) and on_exit:
-                on_exit(node)
+            if spin_until(executor, (lambda: until(node)) if until else (lambda: False)):
+                if on_exit:
+                    on_exit(node)
+                code = exit_code(node) if exit_code else 0
     except ScenarioError as err:
         print(f"{prog}: error: {err}", file=sys.stderr)
         return 2
@@ -116,4 +120,4 @@ def run_node(cls, args=None, until: Callable | None = None, body: Callable | Non
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
-    return 0
+    return code

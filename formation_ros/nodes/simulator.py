@@ -66,6 +66,8 @@ class SimulatorNode(Node):
         self.dropped = np.zeros(self.n, dtype=int)
         self.odom_sent = [0] * self.n  # odometry messages published per robot
         self.done = False
+        self.failed = ""  # why the run could not start (then done is set too)
+        self.allow_missing_agents = v["allow_missing_agents"]
         self.wall_finished = None  # monotonic time of the end
         self.gate = StartGate(time.monotonic(), v["step_timeout"])
         self._robot_log = [self.get_logger().get_child(r) for r in self.names]
@@ -144,7 +146,15 @@ class SimulatorNode(Node):
         """Whether the run has started (starting it now if the gate opens)."""
         if self.gate.started:
             return True
-        ok, warnings = self.gate.check(now, self.unmatched_robots(), self.hold)
+        missing = self.unmatched_robots()
+        ok, warnings = self.gate.check(now, missing, self.hold)
+        if ok and missing and not self.allow_missing_agents:
+            self.failed = (f"agents for {', '.join(missing)} not matched within step_timeout "
+                           f"{self.gate.timeout:g} s (is their discovery range or ROS_DOMAIN_ID the "
+                           f"simulator's? allow_missing_agents:=true starts without them)")
+            self.get_logger().error(self.failed)
+            self.done = True
+            return False
         for w in warnings:
             self.get_logger().warning(w)
         if ok:
@@ -335,7 +345,8 @@ def main(args=None) -> int:
     """Entry point of ``ros2 run formation_ros simulator``; exits when the run ends."""
     from .process import run_node
 
-    return run_node(SimulatorNode, args, until=lambda node: node.done, on_exit=_wait_delivered)
+    return run_node(SimulatorNode, args, until=lambda node: node.done, on_exit=_wait_delivered,
+                    exit_code=lambda node: 1 if node.failed else 0)
 
 
 if __name__ == "__main__":  # pragma: no cover

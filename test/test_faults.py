@@ -1,0 +1,125 @@
+"""Faults the paper's decentralisation should survive: a slow, lossy network (a relay
+node), an agent killed and restarted, a node dying under the runner, agents that never
+come up."""
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import Twist
+from helpers import params, poll, process_with, wait_for
+from nav_msgs.msg import Odometry
+
+from formation_ros.core.metrics import score_poses
+from formation_ros.nodes.interfaces import QOS
+from formation_ros.nodes.relay import RelayNode
+from formation_ros.runner import RunError, RunOptions, run_in_process, run_processes
+
+
+@pytest.mark.realtime
+def test_relay_delays_by_its_delay_and_drops_its_share(ros):
+    """Twists through a relay of 50 ms and 30 % loss: each arrives 50 ms (+ a few ms)
+    after it was sent, in order, and about 30 % never do."""
+    relay = ros.add(RelayNode(context=ros.context, parameter_overrides=params(
+        robots=["r"], delay=0.05, loss=0.3, seed=4)))
+    probe = ros.probe()
+    got = []
+    probe.create_subscription(Twist, "/r/cmd_vel", lambda m: got.append((time.monotonic(), m.linear.x)), QOS)
+    pub = probe.create_publisher(Twist, "/net/r/cmd_vel", QOS)
+    wait_for(ros.executor, lambda: pub.get_subscription_count() and relay._pubs[1].get_subscription_count(),
+             what="discovery through the relay")
+    sent = {}
+    msg = Twist()
+    for k in range(200):
+        msg.linear.x = float(k)
+        sent[float(k)] = time.monotonic()
+        pub.publish(msg)
+        wait_for(ros.executor, lambda: True)  # one spin between two messages
+        t_end = time.monotonic() + 0.005
+        while time.monotonic() < t_end:
+            ros.executor.spin_once(timeout_sec=0.001)
+    wait_for(ros.executor, lambda: relay.forwarded + relay.dropped >= 200 and not relay._queue,
+             what="everything through the relay")
+    wait_for(ros.executor, lambda: len(got) >= relay.forwarded, what="every forwarded message")
+    values = [v for _, v in got]
+    assert values == sorted(values)
+    assert 0.2 < relay.dropped / 200 < 0.4
+    delays = np.array([t - sent[v] for t, v in got])
+    assert np.median(delays) == pytest.approx(0.05, abs=0.01) and delays.min() >= 0.05
+
+
+@pytest.mark.realtime
+def test_50_ms_and_10_percent_loss_keep_every_claim(paper, domain_id):
+    """The essential case: simulator and agents on two sides of a relay with 50 ms one-way
+    delay and 10 % loss; in real time, with delay compensation, every claim holds."""
+    sc = paper.with_values(duration=15.0)
+    res = run_in_process(sc, RunOptions("realtime", domain=domain_id, latency=0.05, loss=0.1, seed=7))
+    rep = score_poses(res.odom_times, res.odom_poses, res.names, sc)
+    assert rep.passed, rep.format_table()
+    assert min(r.min_clearance for r in rep.robots) > 0.2
+
+
+def test_missing_agents_at_start_are_an_error_unless_allowed(paper, domain_id):
+    """Agents that never match (another domain, another discovery range) used to give a
+    run in which no robot moves, with exit code 0: now an error naming them."""
+    from formation_ros.nodes.simulator import SimulatorNode
+
+    sc = paper.with_values(duration=0.2)
+    sim_only = {}
+
+    def drop_agents(sim, agents, ctx, ex):
+        for a in agents:
+            ex.remove_node(a)
+            a.destroy_node()
+        sim_only["sim"] = sim
+
+    sc2 = parse_with_step_timeout(sc, 0.5)
+    with pytest.raises(RunError) as info:
+        run_in_process(sc2, RunOptions("lockstep", domain=domain_id), on_nodes=drop_agents)
+    assert "agents for robot_0, robot_1" in str(info.value) and "allow_missing_agents" in str(info.value)
+
+
+def parse_with_step_timeout(sc, step_timeout):
+    import yaml
+
+    from formation_ros.core.scenario import parse_scenario
+
+    doc = yaml.safe_load(sc.text)
+    doc["simulator"]["ros__parameters"]["step_timeout"] = step_timeout
+    doc["/**"]["ros__parameters"]["duration"] = sc.duration
+    return parse_scenario(doc, path=sc.path)
+
+
+@pytest.mark.processes
+@pytest.mark.realtime
+def test_runner_survives_a_dead_agent_and_scores_every_robot(paper_path, ros, domain_id, shm_clean):
+    """run --processes, real time: robot_2's agent is SIGKILLed once its robot has moved;
+    the run goes on, names it, scores all six robots and exits 3 (degraded); the other
+    five still converge, robot_2 stops where it was (cmd_timeout)."""
+    import json
+
+    xs = []
+    ros.probe().create_subscription(Odometry, "/robot_2/odom", lambda m: xs.append(m.pose.pose.position.x), QOS)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+    proc = subprocess.Popen([sys.executable, "-m", "formation_ros.cli", "run", str(paper_path), "--processes",
+                             "--mode", "realtime", "--duration", "15", "--json", "-q"],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        victim = poll(lambda: process_with(proc.pid, "__ns:=/robot_2"), timeout=60, what="robot_2's agent")
+        wait_for(ros.executor, lambda: xs and xs[-1] < 2.7, timeout=60, what="robot_2 to move 0.3 m")
+        os.kill(victim, signal.SIGKILL)
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 3, err
+    assert "the agent process of robot_2 exited during the run" in err and "Traceback" not in err
+    rep = json.loads(out)
+    assert [r["name"] for r in rep["robots"]] == [f"robot_{i}" for i in range(6)]
+    assert all(r["final_radius_error"] < 1e-3 for r in rep["robots"] if r["name"] != "robot_2"), out
+    stuck = next(r for r in rep["robots"] if r["name"] == "robot_2")
+    assert stuck["final_radius_error"] > 0.05  # it stopped where its agent died

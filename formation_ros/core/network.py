@@ -7,7 +7,8 @@ on the integration grid ``1/simulation_rate``:
   ``cmd_timeout``; it publishes its odometry once per control period;
 - each agent, once per control period, takes its latest pose; when that pose is older
   than ``max_pose_age`` it commands zero; otherwise, with ``prediction``, it predicts the
-  pose forward to when its command will act (:mod:`.prediction`) and applies the law.
+  pose forward to when its command will act (now + the latency the pose came with: the
+  way back is taken as long as the way here; :mod:`.prediction`) and applies the law.
 
 With ``latency = 0`` and ``loss = 0`` this is :func:`~.simulation.simulate` (tested to
 1e-9 m).  numpy only, no ROS.
@@ -109,14 +110,14 @@ def simulate_network(scenario: Scenario, net: NetworkModel, law: LawParams | Non
                     odom_queue.setdefault(s + lag, []).append((i, s, tuple(poses[i])))
         for i, stamp, pose in odom_queue.pop(s, []):  # what reaches the agents now
             if known[i] is None or stamp > known[i][0]:
-                known[i] = (stamp, pose)
+                known[i] = (stamp, pose, (s - stamp) * dt)  # and the latency it came with
         if s == total:
             break
         if s % k == 0:
             for i in range(n):
                 if known[i] is None:
                     continue
-                stamp, pose = known[i]
+                stamp, pose, latency = known[i]
                 if sign[i] is None:
                     q0 = control_point(np.array([pose]), law.control_point_offset)
                     sign[i] = side_sign(q0, law.target, law.obstacle_centers)[0].tolist()
@@ -125,8 +126,8 @@ def simulate_network(scenario: Scenario, net: NetworkModel, law: LawParams | Non
                     stats.stale_steps += 1
                     v = w = 0.0
                 else:
-                    if net.prediction and age > 0:
-                        pose = predict(pose, stamp * dt, t + age, logs[i], age)
+                    if net.prediction and age > 0:  # to when this command acts: the way back = the way here
+                        pose = predict(pose, stamp * dt, t + latency, logs[i], latency)
                     v, w, _, _ = control_one(*pose, sign[i], law)
                 logs[i].add(t, v, w)
                 stats.cmd_sent += 1

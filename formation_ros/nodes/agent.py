@@ -10,9 +10,11 @@ Modes (parameter ``mode``):
 - ``realtime``: a timer at ``control_rate`` turns the latest odometry into a command.
   With no odometry for ``odom_timeout`` seconds it publishes one zero Twist and waits;
   it resumes when odometry comes back.  The pose it acts on is ``age`` old (its stamp
-  against this node's clock): with ``delay_compensation`` it is predicted forward to when
-  the command will act, from the commands sent (:mod:`formation_ros.core.prediction`);
-  a pose older than ``max_pose_age`` gives a zero command and a warning instead.
+  against this node's clock) and came over a link of latency ``L`` (its stamp against
+  its arrival): with ``delay_compensation`` it is predicted forward to ``now + L``, when
+  the command will act (the way back taken as long as the way here), from the commands
+  sent (:mod:`formation_ros.core.prediction`); a pose older than ``max_pose_age`` gives a
+  zero command and a warning instead.
 - ``lockstep``: it answers each new odometry message (by stamp) with one command, at
   once; time is the simulator's ``/clock`` (``use_sim_time``).
 
@@ -52,6 +54,7 @@ class AgentNode(Node):
         self.delay_compensation = values["delay_compensation"]
         self.log = CommandLog()  # realtime: the commands sent, for delay compensation
         self.pose_age = 0.0  # realtime: age (s) of the pose the last command was computed on
+        self.link_latency = 0.0  # realtime: stamp-to-arrival time (s) of the latest odometry
         self.stale_steps = 0  # realtime: control periods with a pose older than max_pose_age
 
         self.pose = None  # latest (x, y, theta) from odometry (m, m, rad)
@@ -120,6 +123,8 @@ class AgentNode(Node):
                 self.publish_command()
             return
         self.last_odom_rx = self.get_clock().now()
+        # the link's latency, measured on this message: its stamp against its arrival
+        self.link_latency = max(0.0, self.last_odom_rx.nanoseconds * 1e-9 - stamp_ns(msg.header.stamp) * 1e-9)
         if self.stopped:
             self.stopped = False
             self.get_logger().info("odometry is back: resuming")
@@ -153,8 +158,9 @@ class AgentNode(Node):
                 throttle_duration_sec=1.0)
             return
         pose = self.pose
+        delay = min(self.link_latency, age)  # the way back is taken to be as long as the way here
         if self.delay_compensation and age > 0.0:
-            pose = predict(pose, stamp_s, now_s + age, self.log, age)
+            pose = predict(pose, stamp_s, now_s + delay, self.log, delay)
         v, w = self.publish_command(pose)
         self.log.add(now_s, v, w)
 

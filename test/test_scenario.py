@@ -179,5 +179,5 @@ def test_readme_documents_every_scenario_key(root):
     from formation_ros.core.schema import RECORDER_KEYS, SHARED_KEYS, SIMULATOR_KEYS, SIMULATOR_NODE_KEYS
 
     readme = (root / "README.md").read_text()
-    for key in list(SHARED_KEYS) + list(SIMULATOR_KEYS) + list(RECORDER_KEYS):
+    for key in list(SHARED_KEYS) + list(SIMULATOR_KEYS) + list(SIMULATOR_NODE_KEYS) + list(RECORDER_KEYS):
         assert f"| `{key}` |" in readme, key

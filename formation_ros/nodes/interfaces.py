@@ -1,8 +1,8 @@
 """What the nodes say to each other: topic names, the QoS of each role, and the
 conversions between messages and plain numbers (poses, stamps).
 
-Every formation topic is reliable, keep-last 10 today; each role has its own profile so
-that one can change without touching the others.
+Every formation topic is reliable; commands keep the last one only, the others the last
+10; each role has its own profile so that one can change without touching the others.
 """
 from __future__ import annotations
 
@@ -23,7 +23,10 @@ __all__ = [
 
 #: Odometry (robot -> agent), commands (agent -> robot), the agent's control-point pose.
 ODOM_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-CMD_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+#: Commands are latest-value: keep last 1, so a link that loses or stalls never replays a
+#: backlog of old commands (a stale command is worse than none); reliable, to match the
+#: reliable subscriptions of robot drivers, and in lock-step there is one command per step.
+CMD_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
 POSE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 #: ``/clock`` of a lock-step run.
 CLOCK_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)

@@ -137,14 +137,27 @@ def clean_shm() -> None:
 
 # -- cases ------------------------------------------------------------------------------------
 
+def agent_once_driving(proc, mon: Monitor) -> int:
+    """The pid of robot_2's agent process, once robot_2 has driven 0.3 m."""
+    pid = None
+    deadline = time.monotonic() + 120
+    while pid is None:
+        if time.monotonic() > deadline or proc.poll() is not None:
+            raise RuntimeError("robot_2's agent process did not start")
+        pid = process_with(proc.pid, "__ns:=/robot_2")
+        mon.spin(0.1)
+    if not mon.until(lambda: mon.odom["robot_2"] and mon.odom["robot_2"][-1][1] < 2.7, 120):
+        raise RuntimeError("robot_2 did not move")
+    return pid
+
+
 def case_agent_restart(args) -> tuple[str, str, bool]:
     """Kill robot_2's agent (SIGKILL) once it drives, restart it 2 s later."""
     dom = next_domain()
     mon = Monitor(dom, ["robot_2"])
     proc = run_cmd(str(PAPER), "--processes", "--mode", "realtime", "--json", "-q", domain=dom)
     try:
-        mon.until(lambda: mon.odom["robot_2"] and mon.odom["robot_2"][-1][1] < 2.7, 60)
-        victim = process_with(proc.pid, "__ns:=/robot_2")
+        victim = agent_once_driving(proc, mon)
         cmdline = open(f"/proc/{victim}/cmdline", "rb").read().split(b"\0")[:-1]
         t_kill = time.monotonic()
         os.kill(victim, signal.SIGKILL)
@@ -173,8 +186,7 @@ def case_agent_dead(args) -> tuple[str, str, bool]:
     mon = Monitor(dom, ["robot_2"])
     proc = run_cmd(str(PAPER), "--processes", "--mode", "realtime", "--json", "-q", domain=dom)
     try:
-        mon.until(lambda: mon.odom["robot_2"] and mon.odom["robot_2"][-1][1] < 2.7, 60)
-        os.kill(process_with(proc.pid, "__ns:=/robot_2"), signal.SIGKILL)
+        os.kill(agent_once_driving(proc, mon), signal.SIGKILL)
         out, err = proc.communicate(timeout=120)
     finally:
         mon.close()

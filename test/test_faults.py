@@ -123,3 +123,52 @@ def test_runner_survives_a_dead_agent_and_scores_every_robot(paper_path, ros, do
     assert all(r["final_radius_error"] < 1e-3 for r in rep["robots"] if r["name"] != "robot_2"), out
     stuck = next(r for r in rep["robots"] if r["name"] == "robot_2")
     assert stuck["final_radius_error"] > 0.05  # it stopped where its agent died
+
+
+@pytest.mark.processes
+@pytest.mark.realtime
+def test_agent_killed_and_restarted_its_robot_stops_then_converges(ros, tmp_path, shm_clean):
+    """An agent process SIGKILLed while its robot drives: the simulator stops the robot
+    within cmd_timeout (blind travel bounded) and says so; a new agent process picks the
+    robot up and brings it to the circle."""
+    from helpers import realtime_scenario
+
+    from formation_ros.nodes.simulator import SimulatorNode
+
+    sc = realtime_scenario(duration=30.0)
+    path = tmp_path / "two.yaml"
+    path.write_text(sc.text)
+    sim = ros.add(SimulatorNode(context=ros.context, parameter_overrides=params(
+        **{k: v for k, v in {**sc.shared, **sc.simulator}.items() if not (isinstance(v, tuple) and not v)})))
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros.context.get_domain_id()),
+               PYTHONWARNINGS="ignore::DeprecationWarning")
+    exe = [str(os.path.join(os.path.dirname(sys.executable), "agent")), "--ros-args", "--params-file", str(path)]
+
+    def agent(name):
+        return subprocess.Popen(exe + ["-r", f"__ns:=/{name}"], env=env, stdout=subprocess.DEVNULL,
+                                stderr=subprocess.DEVNULL, start_new_session=True)
+
+    procs = [agent("a"), agent("b")]
+    try:
+        wait_for(ros.executor, lambda: sim.started and sim.poses[0, 0] < 2.3, timeout=90, what="robot a driving")
+        procs[0].send_signal(signal.SIGKILL)
+        procs[0].wait(10)
+        x_kill = sim.poses[0, :2].copy()
+        wait_for(ros.executor, lambda: sim.cmd[0].tolist() == [0.0, 0.0], timeout=5, what="robot a stopped")
+        blind = float(np.hypot(*(sim.poses[0, :2] - x_kill)))
+        assert blind < 0.1 + 0.05  # at most about cmd_timeout (0.1 s) at 1 m/s
+        assert sim.driver.timeouts.tolist() == [1, 0]  # counted where the stop is logged
+        procs[0] = agent("a")
+        target = sc.law.target
+        wait_for(ros.executor, lambda: abs(np.hypot(*(sim.poses[0, :2] + 0.05 * np.array(
+            [math.cos(sim.poses[0, 2]), math.sin(sim.poses[0, 2])]) - target)) - sc.law.circle_radius) < 1e-3,
+            timeout=60, what="robot a on the circle, driven by the new agent")
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGTERM)
+        for p in procs:
+            try:
+                p.wait(20)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)

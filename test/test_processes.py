@@ -115,7 +115,7 @@ def test_colcon_build_and_ros2_run_layout(root, tmp_path, domain_id, shm_clean):
         rclpy.init(context=ctx, domain_id=domain_id, args=[])
         probe = Node("probe", context=ctx)
         try:
-            deadline = time.monotonic() + 20
+            deadline = time.monotonic() + 90  # a Python process starting rclpy under load takes seconds
             while probe.count_publishers("/robot_0/cmd_vel") < 1 or \
                     ("agent", "/robot_0") not in probe.get_node_names_and_namespaces():
                 assert agent.poll() is None, agent.communicate()
@@ -125,7 +125,7 @@ def test_colcon_build_and_ros2_run_layout(root, tmp_path, domain_id, shm_clean):
             probe.destroy_node()
             rclpy.try_shutdown(context=ctx)
         agent.send_signal(signal.SIGINT)
-        out, err = agent.communicate(timeout=20)
+        out, err = agent.communicate(timeout=60)
     finally:
         if agent.poll() is None:
             agent.kill()

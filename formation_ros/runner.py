@@ -34,7 +34,7 @@ from .core.stamps import stamp_ns
 from .core.schema import ScenarioError
 
 __all__ = ["RunResult", "RunError", "RunOptions", "NodeSpec", "plan_nodes", "resolve_domain", "env_domain",
-           "run_in_process", "run_processes", "executable"]
+           "run_in_process", "run_processes", "executable", "command_line", "PIP_PREFIX"]
 
 
 class RunError(RuntimeError):
@@ -93,19 +93,33 @@ class NodeSpec:
         return self.namespace.strip("/") or self.executable
 
 
-def plan_nodes(scenario: Scenario, mode: str, bag: str | None = None) -> list[NodeSpec]:
+def plan_nodes(scenario: Scenario, mode: str, bag: str | None = None, simulator: bool = True) -> list[NodeSpec]:
     """The nodes of a run, in start order: the recorder (first, so that the simulator can
     wait for it), one agent per robot, the simulator.  Their parameters are the
-    scenario file's plus these overrides."""
+    scenario file's plus these overrides.  What ``run``, ``run --processes`` and the launch
+    file (``launch/formation.launch.py``) start.
+
+    ``simulator=False`` is a run on real robots: no simulator; each robot stands at its
+    ``initial_poses`` entry when its driver starts, so with ``pose_source: odom`` its agent
+    gets that pose as ``odom_origin`` (its odometry starts at (0, 0, 0) there)."""
+    if not simulator and mode == "lockstep":
+        raise ScenarioError("mode", "real robots (no simulator) run in realtime, not lockstep")
     nodes = []
     if bag is not None:
-        nodes.append(NodeSpec("recorder", parameters={"mode": mode, "output": str(bag)}))
+        rec = {"mode": mode, "output": str(bag)}
+        if scenario.path:
+            rec["scenario_file"] = str(Path(scenario.path).resolve())
+        nodes.append(NodeSpec("recorder", parameters=rec))
     for name in scenario.names:
-        nodes.append(NodeSpec("agent", f"/{name}", {"mode": mode, "use_sim_time": mode == "lockstep"}))
-    sim = {"mode": mode}
-    if bag is not None:  # start once the recorder has matched everything, and it the simulator
-        sim.update(min_odom_subscribers=2, wait_for_recorder=True)
-    nodes.append(NodeSpec("simulator", parameters=sim))
+        agent = {"mode": mode, "use_sim_time": mode == "lockstep"}
+        if not simulator and scenario.shared["pose_source"] == "odom":
+            agent["odom_origin"] = list(scenario.simulator[f"initial_poses.{name}"])
+        nodes.append(NodeSpec("agent", f"/{name}", agent))
+    if simulator:
+        sim = {"mode": mode}
+        if bag is not None:  # start once the recorder has matched everything, and it the simulator
+            sim.update(min_odom_subscribers=2, wait_for_recorder=True)
+        nodes.append(NodeSpec("simulator", parameters=sim))
     return nodes
 
 
@@ -177,7 +191,8 @@ def run_in_process(scenario: Scenario, options: RunOptions | None = None,
             values = {**_file_values(scenario, spec.executable), **spec.parameters}
             kwargs = {}
             if spec.executable == "recorder":
-                values = {**scenario.recorder, "robots": list(scenario.names), **spec.parameters}
+                values = {**scenario.recorder, "robots": list(scenario.names),
+                          "cmd_vel_type": scenario.shared["cmd_vel_type"], **spec.parameters}
                 values.pop("scenario_file", None)
                 kwargs = dict(scenario_text=scenario.text, scenario_path=scenario.path)
             set_logger_level(f"{spec.namespace.strip('/')}.agent" if spec.namespace else spec.executable, level)
@@ -238,19 +253,24 @@ def _drain(ex, ctx, recorder, sim, agents, timeout: float = 5.0) -> None:
 
 # -- one process per node ---------------------------------------------------------------
 
+#: pip puts the node executables on PATH with this prefix (``formation-ros-agent``); a
+#: colcon install has them as ``lib/formation_ros/agent`` (``ros2 run formation_ros agent``).
+PIP_PREFIX = "formation-ros-"
+
+
 def executable(name: str) -> list[str]:
     """The command that starts executable ``name`` (``agent``, ``simulator``, ...).
 
     As ``ros2 run`` would: ``lib/formation_ros/<name>`` under an ament prefix; on plain
-    Python the console script pip installed beside this interpreter; else
-    ``python -m formation_ros.nodes.<name>`` (the same ``main``)."""
+    Python the console script pip installed beside this interpreter
+    (``formation-ros-<name>``); else ``python -m formation_ros.nodes.<name>`` (the same ``main``)."""
     for prefix in filter(None, os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep)):
         exe = Path(prefix) / "lib" / "formation_ros" / name
         if exe.is_file() and os.access(exe, os.X_OK):
             return [str(exe)]
-    exe = Path(sys.executable).parent / name
-    if exe.is_file() and os.access(exe, os.X_OK) and (exe.read_bytes()[:200].find(b"python") >= 0):
-        return [str(exe)]
+    for exe in (Path(sys.executable).parent / f"{PIP_PREFIX}{name}", Path(sys.executable).parent / name):
+        if exe.is_file() and os.access(exe, os.X_OK) and b"formation_ros" in exe.read_bytes()[:2000]:
+            return [str(exe)]
     return [sys.executable, "-m", f"formation_ros.nodes.{name}"]
 
 
@@ -355,7 +375,6 @@ def run_processes(scenario: Scenario, options: RunOptions | None = None, log=Non
     env = dict(os.environ)
     env["ROS_DOMAIN_ID"] = str(resolve_domain(scenario, opts.domain))
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    env.setdefault("PYTHONWARNINGS", "ignore::DeprecationWarning")  # libraries' import-time noise
     if opts.executor:
         env["FORMATION_ROS_EXECUTOR"] = opts.executor
     # the nodes' log lines (stderr) go to this process's stderr; their stdout is not ours
@@ -364,8 +383,6 @@ def run_processes(scenario: Scenario, options: RunOptions | None = None, log=Non
     for spec in specs:
         if spec.executable == "simulator":
             spec.parameters["trajectory_file"] = str(traj)
-        elif spec.executable == "recorder":
-            spec.parameters["scenario_file"] = str(Path(scenario.path).resolve())
     t0 = time.monotonic()
     old_term = signal.getsignal(signal.SIGTERM)
 

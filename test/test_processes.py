@@ -96,29 +96,43 @@ def test_colcon_build_and_ros2_run_layout(root, tmp_path, domain_id, shm_clean):
             shutil.copy2(root / rel, src / rel)
     ws = tmp_path / "ws"
     env = dict(os.environ, PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}")
-    r = subprocess.run([str(colcon), "build", "--base-paths", "src"], cwd=ws, env=env,
+    env.pop("PYTHONWARNINGS", None)
+    env.pop("AMENT_PREFIX_PATH", None)
+    r = subprocess.run([str(colcon), "build", "--packages-select", "formation_ros"], cwd=ws, env=env,
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stdout + r.stderr
     install = ws / "install" / "formation_ros"
-    site = next(install.glob("lib/python3*/site-packages"))
-    env["AMENT_PREFIX_PATH"] = f"{install}{os.pathsep}{sys.prefix}"
-    env["PYTHONPATH"] = str(site)
+    # `source install/setup.bash`, as a ROS user does: the environment it leaves
+    r = subprocess.run(["bash", "-c", "source install/setup.bash && env -0"], cwd=ws, env=env,
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    env = dict(line.split("=", 1) for line in r.stdout.split("\0") if "=" in line)
+    assert str(install) in env["AMENT_PREFIX_PATH"].split(os.pathsep)
     env["ROS_DOMAIN_ID"] = str(domain_id)
     check = subprocess.run([sys.executable, "-c", (
         "from ament_index_python.packages import get_package_prefix, get_package_share_directory\n"
-        "print(get_package_prefix('formation_ros')); print(get_package_share_directory('formation_ros'))")],
-        env=env, capture_output=True, text=True, timeout=60)
+        "print(get_package_prefix('formation_ros')); print(get_package_share_directory('formation_ros'))\n"
+        "from formation_ros.runner import executable; print(executable('agent')[0])")],
+        env=env, capture_output=True, text=True, timeout=60, cwd=tmp_path)
     assert check.returncode == 0, check.stderr
-    prefix, share = check.stdout.split()
+    prefix, share, agent_exe = check.stdout.split()
     assert Path(prefix) == install and Path(share) == install / "share" / "formation_ros"
-    for exe in ("agent", "simulator", "recorder", "replay"):
-        path = install / "lib" / "formation_ros" / exe
+    lib = install / "lib" / "formation_ros"
+    assert Path(agent_exe) == lib / "agent"  # what run --processes starts on a ROS install
+    for exe in ("agent", "simulator", "recorder", "replay", "formation-ros"):  # the `ros2 run` names
+        path = lib / exe
         assert path.is_file() and os.access(path, os.X_OK), exe
+    assert not list(lib.glob("formation-ros-*"))  # the pip names are for PATH only
     config = Path(share) / "config" / "paper.yaml"
     assert config.is_file()
+    assert (Path(share) / "launch" / "formation.launch.py").is_file()
+    # `ros2 run formation_ros formation-ros --version`
+    r = subprocess.run([str(lib / "formation-ros"), "--version"], env=env, capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 0 and r.stdout.strip() == "formation-ros 0.1.0", r.stdout + r.stderr
 
     # `ros2 run formation_ros agent --ros-args --params-file ... -r __ns:=/robot_0`
-    agent = subprocess.Popen([str(install / "lib" / "formation_ros" / "agent"), "--ros-args",
+    agent = subprocess.Popen([str(lib / "agent"), "--ros-args",
                               "--params-file", str(config), "-r", "__ns:=/robot_0"],
                              env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
@@ -146,6 +160,18 @@ def test_colcon_build_and_ros2_run_layout(root, tmp_path, domain_id, shm_clean):
             agent.kill()
     assert agent.returncode == 0, err
     assert "Traceback" not in err
+    assert "Warning" not in err, err  # no lark DeprecationWarning (nor any other) at start
+
+
+def test_pip_puts_only_prefixed_node_executables_on_path():
+    """pip's console scripts carry the package prefix; the short `ros2 run` names are colcon's."""
+    from formation_ros.runner import executable
+
+    bindir = Path(sys.executable).parent
+    for exe in ("agent", "simulator", "recorder", "replay"):
+        assert (bindir / f"formation-ros-{exe}").is_file(), exe
+        assert not (bindir / exe).exists(), exe
+        assert executable(exe) == [str(bindir / f"formation-ros-{exe}")]
 
 
 @pytest.mark.parametrize("exe", ["agent", "simulator", "recorder"])
@@ -155,7 +181,7 @@ def test_node_executables_refuse_bad_parameters_files_in_one_line(tmp_path, exe,
     broken.write_text("/**:\n  ros__parameters:\n    k_a: [\n")
     typed = tmp_path / "typed.yaml"
     typed.write_text(paper_path.read_text().replace("duration: 25.0 ", "duration: 25 "))
-    path = Path(sys.executable).parent / exe
+    path = Path(sys.executable).parent / f"formation-ros-{exe}"
     r = subprocess.run([str(path), "--ros-args", "--params-file", str(broken)], env=env,
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "Traceback" not in r.stderr

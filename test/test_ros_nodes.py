@@ -269,3 +269,53 @@ def test_recorder_needs_no_robots_when_given_topics(ros, tmp_path):
         RecorderNode(node_name="rec2", context=ros.context, parameter_overrides=params(
             robots=["a", "a"], output=str(tmp_path / "u.mcap")))
     assert str(info.value) == "robots: two robots share the name 'a'"
+
+
+@pytest.mark.realtime
+@pytest.mark.parametrize("odom_rate", [50.0, 30.0])
+def test_simulator_odometry_rate_is_odom_rate(ros, odom_rate):
+    """Odometry goes out on the tick at or after each multiple of the period (the period
+    is added, not re-anchored on the late tick): the rate is odom_rate, also when the
+    period is not a whole number of integration steps (30 Hz at 200 Hz)."""
+    sim = ros.add(SimulatorNode(context=ros.context, parameter_overrides=params(
+        robots=["r"], **{"initial_poses.r": [0.0, 0.0, 0.0]}, mode="realtime", duration=60.0,
+        simulation_rate=200.0, odom_rate=odom_rate, cmd_timeout=5.0)))
+    probe = ros.probe()
+    stamps = []
+    probe.create_subscription(Odometry, "/r/odom", lambda m: stamps.append(
+        m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec), QOS)
+    probe.create_publisher(Twist, "/r/cmd_vel", QOS)
+    ex = ros.executor
+    wait_for(ex, lambda: sim.started and len(stamps) > 0, what="the simulator to start")
+    first = len(stamps)
+    wait_for(ex, lambda: len(stamps) > first and stamps[-1] - stamps[first] >= 4.0, timeout=30.0,
+             what="4 s of odometry")
+    window = stamps[first:]
+    rate = (len(window) - 1) / (window[-1] - window[0])
+    print(f"odom_rate {odom_rate:g} Hz: measured {rate:.2f} Hz over {window[-1] - window[0]:.2f} s")
+    assert rate == pytest.approx(odom_rate, rel=0.02)
+
+
+def test_simulator_takes_twist_stamped_commands(ros):
+    sim = ros.add(SimulatorNode(context=ros.context, parameter_overrides=params(
+        robots=["r"], **{"initial_poses.r": [0.0, 0.0, 0.0]}, mode="realtime", duration=60.0,
+        cmd_vel_type="twist_stamped", cmd_timeout=5.0)))
+    from geometry_msgs.msg import TwistStamped
+
+    probe = ros.probe()
+    pub = probe.create_publisher(TwistStamped, "/r/cmd_vel", QOS)
+    probe.create_subscription(Odometry, "/r/odom", lambda m: None, QOS)
+    ex = ros.executor
+    wait_for(ex, lambda: pub.get_subscription_count() >= 1, what="discovery")
+    msg = TwistStamped()
+    msg.twist.linear.x, msg.twist.angular.z = 0.3, -0.2
+    pub.publish(msg)
+    wait_for(ex, lambda: sim.cmd[0].tolist() == [0.3, -0.2], what="the TwistStamped command")
+
+
+def test_lockstep_with_twist_stamped_and_explicit_qos_matches_headless(paper, domain_id):
+    sc = paper.with_values(duration=2.0, cmd_vel_type="twist_stamped", **{
+        "qos.odom.reliability": "reliable", "qos.cmd_vel.reliability": "reliable", "qos.odom.depth": 5})
+    res = run_in_process(sc, RunOptions("lockstep", domain=domain_id))
+    ref = simulate(sc)
+    assert np.max(np.abs(res.poses[..., :2] - ref.poses[..., :2])) < 1e-9

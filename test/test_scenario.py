@@ -181,3 +181,40 @@ def test_readme_documents_every_scenario_key(root):
     readme = (root / "README.md").read_text()
     for key in list(SHARED_KEYS) + list(SIMULATOR_KEYS) + list(RECORDER_KEYS):
         assert f"| `{key}` |" in readme, key
+
+
+@pytest.mark.parametrize("key,value,reason", [
+    ("cmd_vel_type", "twist_stampd", "cmd_vel_type: must be one of twist, twist_stamped"),
+    ("qos.odom.reliability", "sensor", "qos.odom.reliability: must be one of auto, reliable, best_effort"),
+    ("qos.cmd_vel.depth", 0, "qos.cmd_vel.depth: must be >= 1"),
+    ("pose_source", "gps", "pose_source: must be one of odom, world_pose"),
+    ("world_pose_topic", "/a b", "world_pose_topic: must be a ROS topic name"),
+])
+def test_driver_keys_are_checked(paper_path, tmp_path, key, value, reason):
+    import yaml
+
+    from formation_ros.core.scenario import load_scenario
+    from formation_ros.core.schema import ScenarioError
+
+    doc = yaml.safe_load(paper_path.read_text())
+    doc["/**"]["ros__parameters"][key] = value
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump(doc))
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(bad)
+    assert str(info.value).startswith(reason)
+
+
+def test_odom_rate_above_simulation_rate_is_refused(paper_path, tmp_path):
+    import yaml
+
+    from formation_ros.core.scenario import load_scenario
+    from formation_ros.core.schema import ScenarioError
+
+    doc = yaml.safe_load(paper_path.read_text())
+    doc["simulator"]["ros__parameters"]["odom_rate"] = 400.0
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump(doc))
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(bad)
+    assert str(info.value).startswith("simulator.odom_rate: must be <= simulation_rate")

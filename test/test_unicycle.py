@@ -2,6 +2,7 @@
 import math
 
 import numpy as np
+import pytest
 
 from formation_ros.core.unicycle import integrate_arc, quaternion_to_yaw, wrap_angle, yaw_to_quaternion
 
@@ -58,3 +59,25 @@ def test_period_samples_equal_chained_arcs():
     for k in range(4):
         p = integrate_arc(p, v, w, 0.005)
         np.testing.assert_allclose(period[k], p, atol=1e-14)
+
+
+def test_frames_compose_and_inverse():
+    """The odom -> world transform of an agent (core/frames.py) against rotation matrices."""
+    import math
+
+    from formation_ros.core.frames import IDENTITY, compose, inverse
+
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        a = tuple(rng.uniform(-5, 5, 2)) + (float(rng.uniform(-4, 4)),)
+        p = tuple(rng.uniform(-5, 5, 2)) + (float(rng.uniform(-4, 4)),)
+        c, s = math.cos(a[2]), math.sin(a[2])
+        x, y, th = compose(a, p)
+        np.testing.assert_allclose([x, y], np.array(a[:2]) + np.array([[c, -s], [s, c]]) @ np.array(p[:2]),
+                                   atol=1e-12)
+        assert math.cos(th - (a[2] + p[2])) == pytest.approx(1.0, abs=1e-12) and -math.pi <= th <= math.pi
+        back = compose(inverse(a), (x, y, th))
+        np.testing.assert_allclose(back[:2], p[:2], atol=1e-12)
+        assert math.cos(back[2] - p[2]) == pytest.approx(1.0, abs=1e-12)
+    p = (0.1, -2.0, 3.14159)
+    assert compose(IDENTITY, p) == p  # bit for bit: lock-step stays the headless run

@@ -35,12 +35,18 @@ from .law import LawParams, control_point
 __all__ = [
     "ScenarioError", "Key", "MODES",
     "LAW_KEYS", "RUN_KEYS", "SHARED_KEYS", "SIMULATOR_KEYS", "NODE_KEYS", "SIMULATOR_NODE_KEYS",
-    "RECORDER_KEYS", "POSE_KEY", "AGENT_KEYS", "SIMULATOR_NODE_PARAMS",
+    "RECORDER_KEYS", "POSE_KEY", "AGENT_KEYS", "SIMULATOR_NODE_PARAMS", "TOPIC_KEYS", "AGENT_TOPIC_KEYS",
+    "SIMULATOR_TOPIC_KEYS", "CMD_VEL_TYPES", "RELIABILITIES", "POSE_SOURCES", "QOS_TOPICS",
     "flatten", "check_value", "read_keys", "apply_rules", "validate", "pose_key_of", "law_params_from", "substeps_of", "positive", "nonnegative",
 ]
 
 NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 MODES = ("lockstep", "realtime")
+CMD_VEL_TYPES = ("twist", "twist_stamped")
+RELIABILITIES = ("auto", "reliable", "best_effort")
+POSE_SOURCES = ("odom", "world_pose")
+#: The topics whose QoS is a parameter (``qos.<topic>.reliability``, ``qos.<topic>.depth``).
+QOS_TOPICS = ("odom", "cmd_vel", "pose", "world_pose")
 
 
 class ScenarioError(ValueError):
@@ -75,6 +81,12 @@ def nonnegative(x):
 
 def _mode(x):
     return None if x in MODES else f"must be one of {', '.join(MODES)}"
+
+
+def _one_of(choices):
+    def refuse(x):
+        return None if x in choices else f"must be one of {', '.join(choices)}"
+    return refuse
 
 
 def _domain_id(x):
@@ -141,8 +153,44 @@ NODE_KEYS: dict[str, Key] = {
                      "-1 or 0 to 232"),
 }
 
+def _topic_name(x):
+    return None if re.fullmatch(r"[A-Za-z0-9_/{}~]+", x) and x.strip("/") else \
+        "must be a ROS topic name (letters, digits, _ and /; {robot} for the robot's name)"
+
+
+def _qos_keys(topic: str, what: str) -> dict[str, Key]:
+    return {
+        f"qos.{topic}.reliability": Key(
+            "string", "auto", _one_of(RELIABILITIES), "",
+            f"QoS reliability of {what}; auto: publishers reliable, subscriptions best effort in "
+            "realtime (they match reliable and best-effort publishers alike) and reliable in lockstep",
+            "auto, reliable, best_effort"),
+        f"qos.{topic}.depth": Key("int", 10, _at_least_one, "", f"QoS history depth (keep last) of {what}", ">= 1"),
+    }
+
+
+#: How the nodes meet a robot driver: message types, QoS, where an agent's pose comes from.
+#: ROS-only; in the shared section so that agents and simulator agree.
+TOPIC_KEYS: dict[str, Key] = {
+    "cmd_vel_type": Key("string", "twist", _one_of(CMD_VEL_TYPES), "",
+                        "message type of cmd_vel: twist (geometry_msgs/Twist) or twist_stamped "
+                        "(geometry_msgs/TwistStamped, what Jazzy's diff_drive_controller takes)",
+                        "twist, twist_stamped"),
+    **_qos_keys("odom", "odom (robot -> agent)"),
+    **_qos_keys("cmd_vel", "cmd_vel (agent -> robot)"),
+    **_qos_keys("pose", "the agent's pose output"),
+    **_qos_keys("world_pose", "world_pose_topic (motion capture -> agent)"),
+    "pose_source": Key("string", "odom", _one_of(POSE_SOURCES), "",
+                       "where an agent takes its robot's pose: odom (nav_msgs/Odometry, moved into the world "
+                       "frame by odom_origin) or world_pose (geometry_msgs/PoseStamped on world_pose_topic, "
+                       "already in the world frame, e.g. motion capture)", "odom, world_pose"),
+    "world_pose_topic": Key("string", "/vrpn_mocap/{robot}/pose", _topic_name, "",
+                            "pose_source world_pose: the PoseStamped topic; {robot} is the agent's robot "
+                            "(its namespace); a relative name is in that namespace", "a topic name"),
+}
+
 #: The shared section (``/**``) of a scenario file.
-SHARED_KEYS: dict[str, Key] = {**LAW_KEYS, **RUN_KEYS, **NODE_KEYS}
+SHARED_KEYS: dict[str, Key] = {**LAW_KEYS, **RUN_KEYS, **NODE_KEYS, **TOPIC_KEYS}
 
 POSE_KEY = Key("pose", None, None, "m, m, rad", "start pose [x, y, theta] of each robot in robots", "finite")
 
@@ -188,8 +236,21 @@ RECORDER_KEYS: dict[str, Key] = {
     "compression": Key("string", "zstd", _compression, "", "chunk compression", "zstd, lz4 or none"),
 }
 
-#: What an agent node declares: the law and its own timing.
-AGENT_KEYS: dict[str, Key] = {**LAW_KEYS, **{k: RUN_KEYS[k] for k in ("control_rate", "odom_timeout", "mode")}}
+#: What an agent node declares and may change live: the law, its own timing, and the
+#: odom -> world transform of its robot (one per robot, so not a scenario file key).
+AGENT_KEYS: dict[str, Key] = {
+    **LAW_KEYS, **{k: RUN_KEYS[k] for k in ("control_rate", "odom_timeout", "mode")},
+    "odom_origin": Key("pose", [0.0, 0.0, 0.0], None, "m, m, rad",
+                       "the robot's pose in the world frame where its odometry reads (0, 0, 0), i.e. its "
+                       "start pose: the odom -> world transform (pose_source odom)", "finite"),
+}
+
+#: What an agent node declares read-only (its topics are made once).
+AGENT_TOPIC_KEYS: dict[str, Key] = dict(TOPIC_KEYS)
+
+#: What the simulator node declares of the topic keys: its side of odom and cmd_vel.
+SIMULATOR_TOPIC_KEYS: dict[str, Key] = {
+    k: v for k, v in TOPIC_KEYS.items() if k == "cmd_vel_type" or k.startswith(("qos.odom.", "qos.cmd_vel."))}
 
 #: What the simulator node declares (besides one ``initial_poses.<robot>`` per robot): the
 #: run, the simulated robots, and the obstacles with the offset d, so that it refuses a
@@ -199,6 +260,7 @@ SIMULATOR_NODE_PARAMS: dict[str, Key] = {
     **{k: LAW_KEYS[k] for k in ("obstacles.x", "obstacles.y", "obstacles.radius", "control_point_offset")},
     **{k: v for k, v in SIMULATOR_KEYS.items() if "<" not in k},
     **SIMULATOR_NODE_KEYS,
+    **SIMULATOR_TOPIC_KEYS,
 }
 
 
@@ -349,6 +411,12 @@ def rule_substeps(v, where) -> None:
     substeps_of(v["simulation_rate"], v["control_rate"], where("simulation_rate"))
 
 
+def rule_odom_rate(v, where) -> None:
+    if v["odom_rate"] > v["simulation_rate"]:
+        raise ScenarioError(where("odom_rate"), f"must be <= simulation_rate (odometry goes out on integration "
+                                                f"steps: {v['odom_rate']:g} > {v['simulation_rate']:g})")
+
+
 def rule_poses(v, where) -> None:
     names = v["robots"]
     for name in names:
@@ -372,6 +440,7 @@ RULES: tuple[tuple[tuple[str, ...], Callable], ...] = (
     (_OBSTACLES + ("target", "circle_radius"), rule_obstacle_off_target_circle),
     (("robots",), rule_robot_names),
     (("simulation_rate", "control_rate"), rule_substeps),
+    (("odom_rate", "simulation_rate"), rule_odom_rate),
     (_OBSTACLES + ("robots", "control_point_offset"), rule_poses),
 )
 

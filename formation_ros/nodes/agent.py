@@ -1,17 +1,34 @@
-"""One agent per robot: odometry in, the paper's law, ``cmd_vel`` and the control point's pose out.
+"""One agent per robot: its pose in, the paper's law, ``cmd_vel`` and the control point's pose out.
 
-In the robot's namespace (e.g. ``/robot_0``): subscribes ``odom`` (nav_msgs/Odometry),
-publishes ``cmd_vel`` (geometry_msgs/Twist: ``linear.x`` = v [m/s], ``angular.z`` = w
-[rad/s]) and ``pose`` (geometry_msgs/PoseStamped of the control point q, heading theta).
-It needs nothing but its own odometry and the target/obstacle parameters.
+In the robot's namespace (e.g. ``/robot_0``):
+
+- the pose comes from ``odom`` (nav_msgs/Odometry, ``pose_source: odom``), moved into the
+  world frame by ``odom_origin`` (the robot's start pose: a real robot's odometry starts
+  at (0, 0, 0) wherever it boots), or from a geometry_msgs/PoseStamped topic already in
+  the world frame (``pose_source: world_pose``, ``world_pose_topic``, e.g. motion capture
+  ``/vrpn_mocap/{robot}/pose``);
+- it publishes ``cmd_vel`` (geometry_msgs/Twist, or TwistStamped with ``cmd_vel_type:
+  twist_stamped``: ``linear.x`` = v [m/s], ``angular.z`` = w [rad/s]) and ``pose``
+  (geometry_msgs/PoseStamped of the control point q, heading theta, in the world frame).
+
+It needs nothing but its own pose and the target/obstacle parameters.  The QoS of each
+topic is a parameter (``qos.<topic>.*``, see :func:`~formation_ros.nodes.interfaces.topic_qos`).
+
+A pose message is ignored and counted when a field is not finite (``dropped``), when its
+stamp is older than the newest one seen (``out_of_order``), or, in real time, when its
+stamp is older than ``odom_timeout`` by this node's clock (``stale``: a replayed recording,
+or clocks that are not synchronised).
 
 Modes (parameter ``mode``):
 
-- ``realtime``: a timer at ``control_rate`` turns the latest odometry into a command.
-  With no odometry for ``odom_timeout`` seconds it publishes one zero Twist and waits;
-  it resumes when odometry comes back.
-- ``lockstep``: it answers each new odometry message (by stamp) with one command, at
+- ``realtime``: a timer at ``control_rate`` turns the latest pose into a command.
+  With no accepted pose for ``odom_timeout`` seconds it publishes one zero command and
+  waits; it resumes when poses come back.
+- ``lockstep``: it answers each new pose message (by stamp) with one command, at
   once; time is the simulator's ``/clock`` (``use_sim_time``).
+
+When it stops (Ctrl-C, SIGTERM, an error after start) it publishes a zero command first
+(:meth:`AgentNode.stop_robot`), so a real robot does not keep driving on the last one.
 
 ``ros2 run formation_ros agent --ros-args --params-file config/paper.yaml -r __ns:=/robot_0``
 """
@@ -20,17 +37,26 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from geometry_msgs.msg import PoseStamped, Twist
+from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 
+from ..core.frames import compose, is_identity
 from ..core.law import control_one, control_point, side_sign
-from ..core.schema import AGENT_KEYS, law_from_valid
-from ..core.unicycle import yaw_to_quaternion
-from .interfaces import CMD_QOS, ODOM_QOS, POSE_QOS, odom_pose, stamp_ns
+from ..core.schema import AGENT_KEYS, AGENT_TOPIC_KEYS, ScenarioError, law_from_valid
+from ..core.unicycle import planar_pose, yaw_to_quaternion
+from .interfaces import CmdVel, odom_pose, stamp_ns, topic_qos
 from .params import LiveParameters, load_parameters
 
-__all__ = ["AgentNode", "main", "AGENT_KEYS"]
+__all__ = ["AgentNode", "main", "AGENT_KEYS", "AGENT_TOPIC_KEYS", "world_pose_topic"]
+
+
+def world_pose_topic(template: str, robot: str) -> str:
+    """``world_pose_topic`` with ``{robot}`` replaced by the agent's robot name."""
+    if "{robot}" in template and not robot:
+        raise ScenarioError("world_pose_topic", f"{template!r} names {{robot}}, but the agent is not in a "
+                                                "robot's namespace (-r __ns:=/<robot>)")
+    return template.replace("{robot}", robot)
 
 
 class AgentNode(Node):
@@ -40,25 +66,43 @@ class AgentNode(Node):
     def __init__(self, node_name: str = "agent", **kwargs):
         super().__init__(node_name, **kwargs)
         values = load_parameters(self, AGENT_KEYS)  # raises ScenarioError with the field
+        topics = load_parameters(self, AGENT_TOPIC_KEYS, read_only=True)  # topics are made once
         self.law = law_from_valid(values)
         self.mode = values["mode"]
         self.odom_timeout = values["odom_timeout"]
+        self.odom_origin = values["odom_origin"]
+        self.robot = self.get_namespace().strip("/").split("/")[-1]
+        self.pose_source = topics["pose_source"]
 
-        self.pose = None  # latest (x, y, theta) from odometry (m, m, rad)
+        self.pose = None  # latest (x, y, theta) in the world frame (m, m, rad)
         self.sign = None  # side sign per obstacle, fixed from the first control point
-        self.last_odom_rx = None  # rclpy Time of the latest odometry (this node's clock)
-        self.stopped = False  # realtime: a zero Twist was sent for stale odometry
-        self.dropped = 0  # odometry messages with a non-finite field
+        self.last_odom_rx = None  # rclpy Time of the latest accepted pose (this node's clock)
+        self.stopped = False  # realtime: a zero command was sent for a missing pose
+        self.dropped = 0  # pose messages with a non-finite field
+        self.out_of_order = 0  # pose messages stamped before the newest one seen
+        self.stale = 0  # realtime: pose messages stamped more than odom_timeout ago
         self.commands_sent = 0
+        self.zero_on_stop = 0  # zero commands published by stop_robot
         self.first_command_at = self.last_command_at = None  # monotonic s, for rate measurements
         self._frame = "odom"
         self._stamp = None
-        self._answered = None  # lockstep: stamp (ns) of the last odometry answered
+        self._newest = None  # stamp (ns) of the newest accepted pose message
+        self._answered = None  # lockstep: stamp (ns) of the last pose answered
+        self._stopped_on_exit = False
 
-        self._cmd_msg, self._pose_msg = Twist(), PoseStamped()
-        self.cmd_pub = self.create_publisher(Twist, "cmd_vel", CMD_QOS)
-        self.pose_pub = self.create_publisher(PoseStamped, "pose", POSE_QOS)
-        self.create_subscription(Odometry, "odom", self._on_odom, ODOM_QOS)
+        qos = {**topics, "mode": self.mode}  # auto QoS follows the mode the agent starts in
+        self.cmd = CmdVel(self, "cmd_vel", topics["cmd_vel_type"], topic_qos(qos, "cmd_vel", "pub"))
+        self.cmd_pub = self.cmd.pub
+        self._pose_msg = PoseStamped()
+        self.pose_pub = self.create_publisher(PoseStamped, "pose", topic_qos(qos, "pose", "pub"))
+        if self.pose_source == "odom":
+            self.pose_sub = self.create_subscription(Odometry, "odom", self._on_odom, topic_qos(qos, "odom", "sub"))
+        else:
+            topic = world_pose_topic(topics["world_pose_topic"], self.robot)
+            self.pose_sub = self.create_subscription(PoseStamped, topic, self._on_world_pose,
+                                                     topic_qos(qos, "world_pose", "sub"))
+            if self.pose_sub.topic_name == self.pose_pub.topic_name:
+                raise ScenarioError("world_pose_topic", f"{topic!r} is the agent's own pose output")
         self.timer = None
         self._start_timer(values["control_rate"])
         self.parameters = LiveParameters(self, AGENT_KEYS, values, self._apply_parameters)
@@ -74,36 +118,88 @@ class AgentNode(Node):
     def _apply_parameters(self, new: dict, changed: list[str]) -> None:
         """A validated live change (see :class:`LiveParameters`): applied at once."""
         law = law_from_valid(new)
-        geometry_changed = not law.same_geometry(self.law)
+        geometry_changed = not law.same_geometry(self.law) or tuple(new["odom_origin"]) != tuple(self.odom_origin)
         rate_changed = "control_rate" in changed or new["mode"] != self.mode
         self.law = law
         self.mode, self.odom_timeout = new["mode"], new["odom_timeout"]
+        if tuple(new["odom_origin"]) != tuple(self.odom_origin) and self.pose is not None and self._raw is not None:
+            self.pose = compose(new["odom_origin"], self._raw)
+        self.odom_origin = new["odom_origin"]
         if geometry_changed and self.pose is not None:
             self.sign = self._side_sign(self.pose)  # new problem: sides from where the robot is now
         if rate_changed:
             self._start_timer(new["control_rate"])
         self.get_logger().info("parameters updated: " + ", ".join(changed))
 
-    # -- control -------------------------------------------------------------------
+    # -- poses in ------------------------------------------------------------------
     def _side_sign(self, pose) -> list[float]:
         """The side sign row (one entry per obstacle) from the control point at ``pose``."""
         q = control_point(np.array([pose]), self.law.control_point_offset)
         return side_sign(q, self.law.target, self.law.obstacle_centers)[0].tolist()
 
+    _raw = None  # latest pose as received (odom frame), before odom_origin
+
     def _on_odom(self, msg: Odometry) -> None:
         pose = odom_pose(msg)
         if pose is None:
-            self.dropped += 1
-            self.get_logger().warning("dropped odometry with a non-finite field (counting further drops)",
-                                      once=True)
+            self._drop()
             return
+        if msg.child_frame_id and self.cmd.stamped:
+            self.cmd.msg.header.frame_id = msg.child_frame_id
+        self._take(pose, msg.header, self.odom_origin)
+
+    def _on_world_pose(self, msg: PoseStamped) -> None:
+        pose = planar_pose(msg.pose)
+        if pose is None:
+            self._drop()
+            return
+        self._take(pose, msg.header, None)
+
+    def _drop(self) -> None:
+        self.dropped += 1
+        self.get_logger().warning("dropped a pose message with a non-finite field (counting further drops)",
+                                  once=True)
+
+    def _accept(self, stamp: int) -> bool:
+        """Whether a pose stamped ``stamp`` (ns) may be used: not before the newest one
+        seen, and (real time) not older than ``odom_timeout``; counted when not."""
+        newest = self._newest
+        if newest is not None and stamp < newest:
+            if self.mode == "lockstep" and self.get_clock().now().nanoseconds < newest:
+                self._newest = None  # simulated time went back: a new run started, start afresh
+            else:
+                self.out_of_order += 1
+                self.get_logger().warning(
+                    f"ignored a pose stamped {(newest - stamp) * 1e-9:.3f} s before the newest one "
+                    "(out of order; counting further ones)", once=True)
+                return False
+        if self.mode == "realtime":
+            age = (self.get_clock().now().nanoseconds - stamp) * 1e-9
+            if age > self.odom_timeout:
+                self.stale += 1
+                self.get_logger().warning(
+                    f"ignored a pose stamped {age:.2f} s ago (older than odom_timeout {self.odom_timeout:g} s): "
+                    "a replayed recording, or this computer's clock and the robot's differ (synchronise "
+                    "them); counting further ones", once=True)
+                return False
+        self._newest = stamp
+        return True
+
+    def _take(self, pose, header, origin) -> None:
+        stamp = stamp_ns(header.stamp)
+        if not self._accept(stamp):
+            return
+        if origin is not None:
+            self._raw = pose
+            pose = compose(origin, pose)
+            self._frame = (header.frame_id or "odom") if is_identity(origin) else "world"
+        else:
+            self._frame = header.frame_id or "world"
         self.pose = pose
-        self._frame = msg.header.frame_id or "odom"
-        self._stamp = msg.header.stamp
+        self._stamp = header.stamp
         if self.sign is None:
             self.sign = self._side_sign(pose)
         if self.mode == "lockstep":
-            stamp = stamp_ns(msg.header.stamp)
             if stamp != self._answered:
                 self._answered = stamp
                 self.publish_command()
@@ -111,8 +207,9 @@ class AgentNode(Node):
         self.last_odom_rx = self.get_clock().now()
         if self.stopped:
             self.stopped = False
-            self.get_logger().info("odometry is back: resuming")
+            self.get_logger().info("poses are back: resuming")
 
+    # -- commands out --------------------------------------------------------------
     def _on_timer(self) -> None:
         if self.pose is None:
             return
@@ -120,9 +217,9 @@ class AgentNode(Node):
         if age > self.odom_timeout:
             if not self.stopped:
                 self.stopped = True
-                self.cmd_pub.publish(Twist())
+                self.cmd.publish(0.0, 0.0)
                 self.get_logger().warning(
-                    f"no odometry for {age:.2f} s (> odom_timeout {self.odom_timeout:g} s): stopped, waiting")
+                    f"no pose for {age:.2f} s (> odom_timeout {self.odom_timeout:g} s): stopped, waiting")
             return
         self.publish_command()
 
@@ -130,9 +227,7 @@ class AgentNode(Node):
         """Compute the law on the latest pose and publish ``cmd_vel`` and ``pose``."""
         x, y, th = self.pose
         v, w, qx, qy = control_one(x, y, th, self.sign, self.law)
-        cmd = self._cmd_msg  # reused: publish() serialises at once
-        cmd.linear.x, cmd.angular.z = v, w
-        self.cmd_pub.publish(cmd)
+        self.cmd.publish(v, w)
         self.commands_sent += 1
         self.last_command_at = time.monotonic()
         if self.first_command_at is None:
@@ -144,17 +239,47 @@ class AgentNode(Node):
         _, _, msg.pose.orientation.z, msg.pose.orientation.w = yaw_to_quaternion(th)
         self.pose_pub.publish(msg)
 
+    def stop_robot(self, repeat: int = 3, wait: float = 0.5) -> bool:
+        """Stop the robot before this agent goes: no more commands from the timer, then a
+        zero command ``repeat`` times (10 ms apart, for best-effort subscribers), then wait
+        up to ``wait`` s for reliable subscribers to acknowledge it.  Returns whether it
+        was published (the context must still be valid)."""
+        if self.timer is not None:
+            self.destroy_timer(self.timer)
+            self.timer = None
+        self._stopped_on_exit = True
+        if not self.context.ok():
+            return False
+        from rclpy.duration import Duration
+
+        for i in range(repeat):
+            if i:
+                time.sleep(0.01)
+            self.cmd.publish(0.0, 0.0)
+            self.zero_on_stop += 1
+        if wait > 0:
+            self.cmd_pub.wait_for_all_acked(Duration(seconds=wait))
+        return True
+
     def destroy_node(self):
-        if self.dropped:
-            self.get_logger().warning(f"dropped {self.dropped} odometry message(s) with non-finite fields")
+        if not self._stopped_on_exit:
+            try:
+                self.stop_robot(repeat=1, wait=0.0)
+            except Exception:  # noqa: BLE001 - a context going away while we stop: nothing left to tell
+                pass
+        counts = {"non-finite": self.dropped, "out-of-order": self.out_of_order, "stale": self.stale}
+        if any(counts.values()):
+            self.get_logger().warning("ignored pose messages: " + ", ".join(
+                f"{n} {what}" for what, n in counts.items() if n))
         return super().destroy_node()
 
 
 def main(args=None) -> int:
-    """Entry point of ``ros2 run formation_ros agent``."""
+    """Entry point of ``ros2 run formation_ros agent``: runs until Ctrl-C/SIGTERM, then
+    publishes a zero command and exits."""
     from .process import run_node
 
-    return run_node(AgentNode, args)
+    return run_node(AgentNode, args, on_stop=lambda node: node.stop_robot())
 
 
 if __name__ == "__main__":  # pragma: no cover

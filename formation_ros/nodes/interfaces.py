@@ -1,12 +1,35 @@
-"""What the nodes say to each other: topic names, the QoS of each role, and the
-conversions between messages and plain numbers (poses, stamps).
+"""What the nodes say to each other and to robot drivers: topic names, the QoS of each
+role, the ``cmd_vel`` message type, and the conversions between messages and plain
+numbers (poses, stamps).
 
-Every formation topic is reliable, keep-last 10 today; each role has its own profile so
-that one can change without touching the others.
+The QoS of each driver topic is a parameter (``qos.<topic>.reliability``/``depth``,
+:func:`topic_qos`).  ``auto``: publishers are reliable (they match reliable and
+best-effort subscriptions), subscriptions are best effort in real time (they match
+reliable and best-effort publishers: a robot driver publishing sensor-data QoS) and
+reliable in lock-step (the package's simulator, where a lost message would cost a resend).
 """
 from __future__ import annotations
 
 import importlib
+import warnings
+
+
+def _import_lark_quietly() -> None:
+    """rclpy loads a message's type support through rosidl_generator_py, which imports
+    rosidl_parser and so lark; the lark-parser 0.12 that comes with ROS 2 from PyPI imports
+    ``sre_parse`` and ``sre_constants``, deprecated since Python 3.11: four lines of
+    DeprecationWarning at the start of every node.  Import lark once here with exactly
+    those two warnings ignored (a ROS install's lark 1.x does not import them)."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=r"module 'sre_(parse|constants)' is deprecated",
+                                category=DeprecationWarning)
+        try:
+            import lark  # noqa: F401
+        except ImportError:
+            pass
+
+
+_import_lark_quietly()
 
 from builtin_interfaces.msg import Time as TimeMsg
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -15,22 +38,68 @@ from ..core.stamps import seconds_ns, split_ns, stamp_ns
 from ..core.unicycle import planar_pose, yaw_to_quaternion
 
 __all__ = [
-    "ODOM_QOS", "CMD_QOS", "POSE_QOS", "CLOCK_QOS", "LATCHED_QOS", "QOS",
+    "topic_qos", "cmd_vel_class", "cmd_vel_type_name", "CmdVel",
+    "CLOCK_QOS", "LATCHED_QOS", "QOS",
     "odom_topic", "cmd_topic", "pose_topic", "CLOCK_TOPIC", "READY_TOPIC",
     "stamp_ns", "ns_stamp", "seconds_stamp", "odom_pose", "set_planar_pose", "formation_topics",
-    "message_class",
+    "message_class", "twist_of",
 ]
 
-#: Odometry (robot -> agent), commands (agent -> robot), the agent's control-point pose.
-ODOM_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-CMD_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-POSE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+def topic_qos(values, topic: str, role: str) -> QoSProfile:
+    """The QoS of ``topic`` (odom, cmd_vel, pose, world_pose) for a ``role`` ("pub" or
+    "sub") from a node's validated values (``qos.<topic>.*`` and ``mode``)."""
+    reliability = values[f"qos.{topic}.reliability"]
+    if reliability == "auto":
+        reliable = role == "pub" or values.get("mode", "realtime") == "lockstep"
+        reliability = "reliable" if reliable else "best_effort"
+    policy = ReliabilityPolicy.RELIABLE if reliability == "reliable" else ReliabilityPolicy.BEST_EFFORT
+    return QoSProfile(depth=values[f"qos.{topic}.depth"], reliability=policy)
+
+
+def cmd_vel_class(kind: str):
+    """The message class of ``cmd_vel`` for ``cmd_vel_type`` (twist, twist_stamped)."""
+    from geometry_msgs.msg import Twist, TwistStamped
+
+    return TwistStamped if kind == "twist_stamped" else Twist
+
+
+def cmd_vel_type_name(kind: str) -> str:
+    return "geometry_msgs/msg/TwistStamped" if kind == "twist_stamped" else "geometry_msgs/msg/Twist"
+
+
+class CmdVel:
+    """One robot's ``cmd_vel`` publisher, Twist or TwistStamped (stamped with ``clock``'s
+    time and ``frame_id``: diff_drive_controller drops commands older than its timeout)."""
+
+    def __init__(self, node, topic: str, kind: str, qos: QoSProfile, frame_id: str = "base_link"):
+        self.stamped = kind == "twist_stamped"
+        self.msg = cmd_vel_class(kind)()
+        self.twist = self.msg.twist if self.stamped else self.msg
+        if self.stamped:
+            self.msg.header.frame_id = frame_id
+        self.clock = node.get_clock()
+        self.pub = node.create_publisher(type(self.msg), topic, qos)
+
+    def publish(self, v: float, w: float) -> None:
+        """Publish ``(v, w)`` (m/s, rad/s): ``linear.x`` and ``angular.z``."""
+        msg = self.msg  # reused: publish() serialises at once
+        if self.stamped:
+            msg.header.stamp = self.clock.now().to_msg()
+        self.twist.linear.x, self.twist.angular.z = v, w
+        self.pub.publish(msg)
+
+
+def twist_of(msg):
+    """The Twist of a Twist or TwistStamped message."""
+    return msg.twist if hasattr(msg, "header") else msg
+
+
 #: ``/clock`` of a lock-step run.
 CLOCK_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 #: Latched (reliable, transient local, depth 1): a late subscriber still gets the last one.
 LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-#: The profile of the formation's topics (what a probe in a test uses).
-QOS = ODOM_QOS
+#: Reliable, keep-last 10: what ``auto`` gives every publisher (and what a probe in a test uses).
+QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 CLOCK_TOPIC = "/clock"
 READY_TOPIC = "/recorder/ready"
@@ -71,11 +140,11 @@ def set_planar_pose(pose, x: float, y: float, theta: float) -> None:
     _, _, o.z, o.w = yaw_to_quaternion(theta)
 
 
-def formation_topics(robots) -> dict[str, str]:
+def formation_topics(robots, cmd_vel_type: str = "twist") -> dict[str, str]:
     """The topics a formation run publishes, with their types."""
     out = {}
     for r in robots:
-        out[cmd_topic(r)] = "geometry_msgs/msg/Twist"
+        out[cmd_topic(r)] = cmd_vel_type_name(cmd_vel_type)
         out[odom_topic(r)] = "nav_msgs/msg/Odometry"
         out[pose_topic(r)] = "geometry_msgs/msg/PoseStamped"
     out[CLOCK_TOPIC] = "rosgraph_msgs/msg/Clock"

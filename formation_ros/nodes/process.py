@@ -67,21 +67,39 @@ def wait_delivered(publishers, timeout: float = 3.0) -> bool:
 
 
 def run_node(cls, args=None, until: Callable | None = None, body: Callable | None = None,
-             on_exit: Callable | None = None) -> int:
+             on_exit: Callable | None = None, on_stop: Callable | None = None, prog: str | None = None) -> int:
     """Run one node class as a process: exit code 0 on Ctrl-C/SIGTERM or when
     ``until(node)`` holds, 2 with one line on a parameter error.  ``body(node)``, when
     given, replaces the spin loop (the replay publishes on its own schedule);
-    ``on_exit(node)`` runs once the loop ended by ``until`` (e.g. to wait for delivery)."""
+    ``on_exit(node)`` runs once the loop ended by ``until`` (e.g. to wait for delivery).
+
+    ``on_stop(node)``, when given, runs however the node ends once built (a signal, an
+    error raised in a callback, ``until``) while the context is still valid, so that it
+    can still publish (the agent's zero command): SIGINT and SIGTERM then only ask the
+    spin loop to end, instead of shutting the context down under it as rclpy's own
+    handlers do.  ``prog`` names the program in error lines (default: the executable's
+    name without the ``formation-ros-`` prefix pip installs it with)."""
     import re
+    import signal
     import warnings
 
     from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+    from rclpy.signals import SignalHandlerOptions
 
     RCLError = _rclpy.RCLError
 
-    prog = os.path.basename(sys.argv[0]) or cls.__name__
+    prog = prog or os.path.basename(sys.argv[0]).removeprefix("formation-ros-") or cls.__name__
+    stop = []
+    init_options = {}
+    if on_stop is not None:
+        def on_signal(signum, frame):
+            stop.append(signum)
+
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, on_signal)
+        init_options["signal_handler_options"] = SignalHandlerOptions.NO
     try:
-        rclpy.init(args=sys.argv if args is None else args)
+        rclpy.init(args=sys.argv if args is None else args, **init_options)
     except RCLError as err:  # a bad --ros-args, e.g. a params file that does not parse
         reason = re.sub(r", at /\S+:\d+", "", str(err)).replace("failed to initialize rcl: ", "")
         print(f"{prog}: error: --ros-args: {reason}", file=sys.stderr)
@@ -105,7 +123,8 @@ def run_node(cls, args=None, until: Callable | None = None, body: Callable | Non
         else:
             executor = make_executor()
             executor.add_node(node)
-            if spin_until(executor, (lambda: until(node)) if until else (lambda: False)) and on_exit:
+            done = (lambda: until(node)) if until else (lambda: False)
+            if spin_until(executor, lambda: bool(stop) or done()) and not stop and on_exit:
                 on_exit(node)
     except ScenarioError as err:
         print(f"{prog}: error: {err}", file=sys.stderr)
@@ -114,6 +133,11 @@ def run_node(cls, args=None, until: Callable | None = None, body: Callable | Non
         pass
     finally:
         if node is not None:
+            if on_stop is not None:
+                try:
+                    on_stop(node)
+                except Exception as err:  # noqa: BLE001 - stopping must not hide why we stop
+                    print(f"{prog}: warning: could not stop cleanly: {err}", file=sys.stderr)
             node.destroy_node()
         rclpy.try_shutdown()
     return 0

@@ -29,7 +29,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from .. import __version__
-from ..core.schema import RECORDER_KEYS, RUN_KEYS, ScenarioError
+from ..core.schema import RECORDER_KEYS, RUN_KEYS, TOPIC_KEYS, ScenarioError
 from ..recording.bag import (
     METADATA_NAME, SCENARIO_ATTACHMENT, BagError, BagWriter, publish_time_of, qos_yaml, stamp_field_first,
 )
@@ -38,7 +38,8 @@ from .params import load_parameters
 
 __all__ = ["RecorderNode", "main", "REC_KEYS"]
 
-REC_KEYS = {**{k: RUN_KEYS[k] for k in ("robots", "mode")}, **RECORDER_KEYS}
+REC_KEYS = {**{k: RUN_KEYS[k] for k in ("robots", "mode")}, "cmd_vel_type": TOPIC_KEYS["cmd_vel_type"],
+            **RECORDER_KEYS}
 REC_KEYS["robots"] = dataclasses.replace(RUN_KEYS["robots"], default=[], refuse=None)  # optional here
 QOS_DEPTH = 100
 
@@ -89,7 +90,7 @@ class RecorderNode(Node):
         self.subscriptions_by_topic: dict[str, object] = {}
         self._stamped: dict[str, bool] = {}
         if not (self.pattern or self.explicit):
-            for topic, type_name in formation_topics(v["robots"]).items():
+            for topic, type_name in formation_topics(v["robots"], v["cmd_vel_type"]).items():
                 self._subscribe(topic, type_name, None)
         else:
             self._discover()

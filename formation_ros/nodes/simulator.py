@@ -1,13 +1,15 @@
 """Kinematic unicycle simulator: hosts any number of robots over the topics a real driver uses.
 
-Per robot ``<r>``: subscribes ``/<r>/cmd_vel`` (geometry_msgs/Twist), publishes
+Per robot ``<r>``: subscribes ``/<r>/cmd_vel`` (geometry_msgs/Twist, or TwistStamped with
+``cmd_vel_type: twist_stamped``), publishes
 ``/<r>/odom`` (nav_msgs/Odometry, frame ``odom``, child ``<r>/base_link``, pose and the
 held twist).  The robots are a :class:`~formation_ros.core.fleet.Fleet` (exact arcs);
 this node is the plumbing around it, with one driver per mode:
 
 - ``realtime`` (:class:`RealtimeDriver`): a wall-clock timer at ``simulation_rate``
   integrates the latest commands; a command older than ``cmd_timeout`` stops its robot
-  (like turtlesim); odometry goes out at ``odom_rate``.
+  (like turtlesim); odometry goes out at ``odom_rate`` (on the integration tick at or
+  after each multiple of the odometry period, so the average rate is ``odom_rate``).
 - ``lockstep`` (:class:`LockstepDriver`): simulated time.  Each step publishes ``/clock``
   and every robot's odometry, waits for one command from every agent, then advances one
   control period.  The trajectory is then the same on any machine at any load.  Who
@@ -26,7 +28,6 @@ import math
 import time
 
 import numpy as np
-from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
@@ -35,14 +36,16 @@ from ..core.fleet import Fleet
 from ..core.lockstep import StartGate, StepBook
 from ..core.schema import SIMULATOR_NODE_PARAMS, substeps_of
 from .interfaces import (
-    CLOCK_QOS, CLOCK_TOPIC, CMD_QOS, LATCHED_QOS, ODOM_QOS, READY_TOPIC, cmd_topic, odom_topic,
-    seconds_stamp, set_planar_pose, stamp_ns,
+    CLOCK_QOS, CLOCK_TOPIC, LATCHED_QOS, READY_TOPIC, cmd_topic, cmd_vel_class, odom_topic, seconds_stamp,
+    set_planar_pose, stamp_ns, topic_qos, twist_of,
 )
 from .params import load_parameters
 
 __all__ = ["SimulatorNode", "LockstepDriver", "RealtimeDriver", "main", "SIM_KEYS"]
 
 SIM_KEYS = SIMULATOR_NODE_PARAMS
+#: Real time: odometry periods a late timer may make up for, one message per tick.
+CATCH_UP = 5
 
 
 class SimulatorNode(Node):
@@ -74,7 +77,8 @@ class SimulatorNode(Node):
 
             self.create_subscription(String, READY_TOPIC, self._on_recorder_ready, LATCHED_QOS)
 
-        self.odom_pubs = [self.create_publisher(Odometry, odom_topic(r), ODOM_QOS) for r in self.names]
+        odom_qos, cmd_qos = topic_qos(v, "odom", "pub"), topic_qos(v, "cmd_vel", "sub")
+        self.odom_pubs = [self.create_publisher(Odometry, odom_topic(r), odom_qos) for r in self.names]
         self._odom_msgs = []
         for r in self.names:
             msg = Odometry()
@@ -82,7 +86,8 @@ class SimulatorNode(Node):
             msg.child_frame_id = f"{r}/base_link"
             self._odom_msgs.append(msg)
         self.cmd_subs = [
-            self.create_subscription(Twist, cmd_topic(r), lambda m, i=i: self._on_cmd(i, m), CMD_QOS)
+            self.create_subscription(cmd_vel_class(v["cmd_vel_type"]), cmd_topic(r),
+                                     lambda m, i=i: self._on_cmd(i, twist_of(m)), cmd_qos)
             for i, r in enumerate(self.names)]
         if self.mode == "lockstep":
             self.driver = LockstepDriver(self, v)
@@ -114,7 +119,8 @@ class SimulatorNode(Node):
         return self.gate.started_at
 
     # -- commands ----------------------------------------------------------------------
-    def _on_cmd(self, i: int, msg: Twist) -> None:
+    def _on_cmd(self, i: int, msg) -> None:
+        """A command (a geometry_msgs/Twist, or the twist of a TwistStamped) for robot ``i``."""
         lin, ang = msg.linear, msg.angular
         v, w = lin.x, ang.z
         if not (math.isfinite(v) and math.isfinite(w) and math.isfinite(lin.y) and math.isfinite(lin.z)
@@ -279,7 +285,7 @@ class RealtimeDriver:
         self.odom_period = 1.0 / v["odom_rate"]
         self.cmd_rx = np.full(node.n, -math.inf)  # monotonic time of each robot's last command
         self._last_tick = None
-        self._last_odom_t = -math.inf
+        self._next_odom_t = None  # simulated time (s) at or after which the next odometry goes out
         self.timer = node.create_timer(node.fleet.dt, self._tick)
 
     def on_command(self, i: int) -> None:
@@ -296,8 +302,12 @@ class RealtimeDriver:
         self._last_tick = now
         fleet.stop(now - self.cmd_rx > self.cmd_timeout)
         fleet.advance(dt)
-        if fleet.t - self._last_odom_t >= self.odom_period - 1e-9:
-            self._last_odom_t = fleet.t
+        if self._next_odom_t is None or fleet.t >= self._next_odom_t - 1e-9:
+            # the next one is due one period after this one was due, not after this tick (which
+            # may be late): the average rate is odom_rate.  A late timer catches up (one per
+            # tick) on at most CATCH_UP periods; after a longer stall it starts again from now.
+            due = fleet.t if self._next_odom_t is None else self._next_odom_t
+            self._next_odom_t = max(due + self.odom_period, fleet.t - CATCH_UP * self.odom_period)
             node.publish_odom(range(node.n), node.get_clock().now().to_msg())
         if fleet.t >= node.duration:
             node.finish()

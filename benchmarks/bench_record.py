@@ -151,7 +151,9 @@ def load_test(args, tmp: Path) -> None:
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
     out = tmp / "load.mcap"
     topics = "[" + ",".join(f"/load/t{i:03d}" for i in range(args.topics)) + "]"
-    rec = subprocess.Popen([str(Path(sys.executable).parent / "recorder"), "--ros-args",
+    from formation_ros.runner import executable
+
+    rec = subprocess.Popen([*executable("recorder"), "--ros-args",
                             "-p", f"output:={out}", "-p", f"topics:={topics}"],
                            env=env, stderr=subprocess.PIPE, text=True)
     pub = subprocess.run([sys.executable, __file__, "--publisher", "--topics", str(args.topics),

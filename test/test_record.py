@@ -168,10 +168,11 @@ def test_report_refuses_files_that_are_not_formation_runs(tmp_path):
 # -- the recorder as its own process ------------------------------------------------------
 
 def recorder_process(tmp_path, domain_id, *params):
-    exe = Path(sys.executable).parent / "recorder"
+    from formation_ros.runner import executable
+
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
     out = tmp_path / "rec.mcap"
-    cmd = [str(exe), "--ros-args", "-p", "robots:=[r0]", "-p", f"output:={out}", *params]
+    cmd = [*executable("recorder"), "--ros-args", "-p", "robots:=[r0]", "-p", f"output:={out}", *params]
     return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True), out
 
 
@@ -396,7 +397,9 @@ def test_replay_commands_with_topic_filter_and_clock(realtime_bag, ros_context, 
         cmd = [sys.executable, "-m", "formation_ros.cli", "replay", str(realtime_bag),
                "--topics", "/b/odom", "--rate", "4", "--clock", "--wait", "10", "-q"]
     else:  # the executable `ros2 run` starts, with its parameters
-        cmd = [str(Path(sys.executable).parent / "replay"), "--ros-args", "-p", f"bag:={realtime_bag}",
+        from formation_ros.runner import executable
+
+        cmd = [*executable("replay"), "--ros-args", "-p", f"bag:={realtime_bag}",
                "-p", "topics:=[/b/odom]", "-p", "rate:=4.0", "-p", "clock:=true", "-p", "wait:=10.0"]
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:

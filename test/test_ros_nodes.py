@@ -54,7 +54,9 @@ def realtime_agent_with_probe(ros, odom_timeout):
     probe.create_subscription(Twist, "/r/cmd_vel", lambda m: cmds.append((m.linear.x, m.angular.z)), QOS)
     pub = probe.create_publisher(Odometry, "/r/odom", QOS)
     feeding = {"on": True}
-    probe.create_timer(0.05, lambda: feeding["on"] and pub.publish(odom_msg(2.0, 0.5, math.pi)))
+    # stamped now: the agent ignores odometry older than odom_timeout
+    probe.create_timer(0.05, lambda: feeding["on"] and pub.publish(
+        odom_msg(2.0, 0.5, math.pi, probe.get_clock().now().nanoseconds)))
     return agent, probe, cmds, feeding, ros.executor
 
 

@@ -199,6 +199,9 @@ class AgentNode(Node):
         self._stamp = header.stamp
         if self.sign is None:
             self.sign = self._side_sign(pose)
+            self.get_logger().info(
+                f"first pose from {self.pose_sub.topic_name}: ({pose[0]:.3f} m, {pose[1]:.3f} m, "
+                f"{pose[2]:.3f} rad) in the world frame")
         if self.mode == "lockstep":
             if stamp != self._answered:
                 self._answered = stamp

@@ -34,7 +34,7 @@ from .core.stamps import stamp_ns
 from .core.schema import ScenarioError
 
 __all__ = ["RunResult", "RunError", "RunOptions", "NodeSpec", "plan_nodes", "resolve_domain", "env_domain",
-           "run_in_process", "run_processes", "executable"]
+           "run_in_process", "run_processes", "executable", "command_line", "PIP_PREFIX"]
 
 
 class RunError(RuntimeError):
@@ -126,29 +126,43 @@ class NodeSpec:
 RELAY_PREFIX = "/net"
 
 
-def plan_nodes(scenario: Scenario, mode: str, bag: str | None = None,
+def plan_nodes(scenario: Scenario, mode: str, bag: str | None = None, simulator: bool = True,
                options: RunOptions | None = None) -> list[NodeSpec]:
     """The nodes of a run, in start order: the recorder (first, so that the simulator can
-    wait for it), the relay (with a latency or loss), one agent per robot, the simulator.
-    Their parameters are the scenario file's plus these overrides."""
+    wait for it), the relay (``options`` with a latency or a loss), one agent per robot,
+    the simulator.  Their parameters are the scenario file's plus these overrides.  What
+    ``run``, ``run --processes`` and the launch file (``launch/formation.launch.py``) start.
+
+    ``simulator=False`` is a run on real robots: no simulator; each robot stands at its
+    ``initial_poses`` entry when its driver starts, so with ``pose_source: odom`` its agent
+    gets that pose as ``odom_origin`` (its odometry starts at (0, 0, 0) there)."""
+    if not simulator and mode == "lockstep":
+        raise ScenarioError("mode", "real robots (no simulator) run in realtime, not lockstep")
     opts = options or RunOptions()
     nodes = []
     if bag is not None:
-        nodes.append(NodeSpec("recorder", parameters={"mode": mode, "output": str(bag)}))
+        rec = {"mode": mode, "output": str(bag)}
+        if scenario.path:
+            rec["scenario_file"] = str(Path(scenario.path).resolve())
+        nodes.append(NodeSpec("recorder", parameters=rec))
     if opts.relayed:
         nodes.append(NodeSpec("relay", parameters={"robots": list(scenario.names), "delay": opts.latency,
                                                    "loss": opts.loss, "seed": opts.seed,
                                                    "prefix": RELAY_PREFIX}))
     for name in scenario.names:
+        agent = {"mode": mode, "use_sim_time": mode == "lockstep"}
+        if not simulator and scenario.shared["pose_source"] == "odom":
+            agent["odom_origin"] = list(scenario.simulator[f"initial_poses.{name}"])
         remaps = ({"odom": f"{RELAY_PREFIX}/{name}/odom", "cmd_vel": f"{RELAY_PREFIX}/{name}/cmd_vel"}
                   if opts.relayed else {})
-        nodes.append(NodeSpec("agent", f"/{name}", {"mode": mode, "use_sim_time": mode == "lockstep"}, remaps))
-    sim = {"mode": mode}
-    if bag is not None:  # start once the recorder has matched everything, and it the simulator
-        sim.update(min_odom_subscribers=2, wait_for_recorder=True)
-    if opts.allow_missing_agents:
-        sim["allow_missing_agents"] = True
-    nodes.append(NodeSpec("simulator", parameters=sim))
+        nodes.append(NodeSpec("agent", f"/{name}", agent, remaps))
+    if simulator:
+        sim = {"mode": mode}
+        if bag is not None:  # start once the recorder has matched everything, and it the simulator
+            sim.update(min_odom_subscribers=2, wait_for_recorder=True)
+        if opts.allow_missing_agents:
+            sim["allow_missing_agents"] = True
+        nodes.append(NodeSpec("simulator", parameters=sim))
     return nodes
 
 
@@ -219,7 +233,7 @@ def run_in_process(scenario: Scenario, options: RunOptions | None = None,
     try:
         level = getattr(LoggingSeverity, opts.log_level.upper())
         sim, agents, recorder = None, [], None
-        for spec in plan_nodes(scenario, mode, opts.bag, opts):
+        for spec in plan_nodes(scenario, mode, opts.bag, options=opts):
             values = node_values(scenario, spec)
             kwargs = {}
             if spec.executable == "recorder":
@@ -287,19 +301,24 @@ def _drain(ex, ctx, recorder, sim, agents, timeout: float = 5.0) -> None:
 
 # -- one process per node ---------------------------------------------------------------
 
+#: pip puts the node executables on PATH with this prefix (``formation-ros-agent``); a
+#: colcon install has them as ``lib/formation_ros/agent`` (``ros2 run formation_ros agent``).
+PIP_PREFIX = "formation-ros-"
+
+
 def executable(name: str) -> list[str]:
     """The command that starts executable ``name`` (``agent``, ``simulator``, ...).
 
     As ``ros2 run`` would: ``lib/formation_ros/<name>`` under an ament prefix; on plain
-    Python the console script pip installed beside this interpreter; else
-    ``python -m formation_ros.nodes.<name>`` (the same ``main``)."""
+    Python the console script pip installed beside this interpreter
+    (``formation-ros-<name>``); else ``python -m formation_ros.nodes.<name>`` (the same ``main``)."""
     for prefix in filter(None, os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep)):
         exe = Path(prefix) / "lib" / "formation_ros" / name
         if exe.is_file() and os.access(exe, os.X_OK):
             return [str(exe)]
-    exe = Path(sys.executable).parent / name
-    if exe.is_file() and os.access(exe, os.X_OK) and (exe.read_bytes()[:200].find(b"python") >= 0):
-        return [str(exe)]
+    for exe in (Path(sys.executable).parent / f"{PIP_PREFIX}{name}", Path(sys.executable).parent / name):
+        if exe.is_file() and os.access(exe, os.X_OK) and b"formation_ros" in exe.read_bytes()[:2000]:
+            return [str(exe)]
     return [sys.executable, "-m", f"formation_ros.nodes.{name}"]
 
 
@@ -441,14 +460,13 @@ def run_processes(scenario: Scenario, options: RunOptions | None = None, log=Non
     traj = tmp / "trajectory.npz"
     env = opts.environment(os.environ)
     env["ROS_DOMAIN_ID"] = str(resolve_domain(scenario, opts.domain))
-    env.setdefault("PYTHONWARNINGS", "ignore::DeprecationWarning")  # libraries' import-time noise
     if opts.executor:
         env["FORMATION_ROS_EXECUTOR"] = opts.executor
     # the nodes' log lines (stderr) go to this process's stderr; their stdout is not ours
     out, err = (log, log) if log is not None else (subprocess.DEVNULL, None)
     scenario_file = tmp / "scenario.yaml"  # what the recorder stores: the values this run uses
     scenario_file.write_text(scenario.text)
-    specs = plan_nodes(scenario, mode, opts.bag, opts)
+    specs = plan_nodes(scenario, mode, opts.bag, options=opts)
     for spec in specs:
         if spec.executable == "simulator":
             spec.parameters["trajectory_file"] = str(traj)

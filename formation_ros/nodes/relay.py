@@ -6,8 +6,8 @@ the kernel here has no netem.
 Per robot ``<r>``: ``/<r>/odom`` -> ``<prefix>/<r>/odom`` (robot -> agent) and
 ``<prefix>/<r>/cmd_vel`` -> ``/<r>/cmd_vel`` (agent -> robot); the agents are remapped
 onto the ``<prefix>`` topics (``formation-ros run --latency S --loss P`` does that).
-Messages are forwarded as the serialized bytes they arrived as, in order, with their
-QoS roles (:mod:`.interfaces`).
+Messages are forwarded as the serialized bytes they arrived as, in order; commands keep
+the latest only (depth 1).
 
 ``ros2 run formation_ros relay --ros-args -p robots:=[robot_0] -p delay:=0.05 -p loss:=0.1``
 """
@@ -23,7 +23,9 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 
 from ..core.schema import RUN_KEYS, Key, nonnegative
-from .interfaces import CMD_QOS, ODOM_QOS, cmd_topic, odom_topic
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+from .interfaces import cmd_topic, odom_topic
 from .params import load_parameters
 
 __all__ = ["RelayNode", "RELAY_KEYS", "main"]
@@ -53,18 +55,21 @@ class RelayNode(Node):
         self._seq = itertools.count()
         self._pubs = []
         for r in v["robots"]:
-            self._link(Odometry, odom_topic(r), f"{self.prefix}{odom_topic(r)}", ODOM_QOS)
-            self._link(Twist, f"{self.prefix}{cmd_topic(r)}", cmd_topic(r), CMD_QOS)
+            self._link(Odometry, odom_topic(r), f"{self.prefix}{odom_topic(r)}", 10)
+            self._link(Twist, f"{self.prefix}{cmd_topic(r)}", cmd_topic(r), 1)  # commands: latest value
         self.create_timer(0.001, self._release)
 
     def agent_remaps(self, robot: str) -> dict[str, str]:
         """How an agent of ``robot`` is remapped onto this relay."""
         return {"odom": f"{self.prefix}{odom_topic(robot)}", "cmd_vel": f"{self.prefix}{cmd_topic(robot)}"}
 
-    def _link(self, cls, src: str, dst: str, qos) -> None:
-        pub = self.create_publisher(cls, dst, qos)
+    def _link(self, cls, src: str, dst: str, depth: int) -> None:
+        """Subscribed best effort (matches either kind of publisher: the link's own losses
+        are the relay's), published reliable (matches either kind of subscription)."""
+        pub = self.create_publisher(cls, dst, QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE))
         self._pubs.append(pub)
-        self.create_subscription(cls, src, lambda data, pub=pub: self._hold(pub, data), qos, raw=True)
+        self.create_subscription(cls, src, lambda data, pub=pub: self._hold(pub, data),
+                                 QoSProfile(depth=depth, reliability=ReliabilityPolicy.BEST_EFFORT), raw=True)
 
     def _hold(self, pub, data: bytes) -> None:
         if self.loss and self.rng.random() < self.loss:

@@ -39,9 +39,10 @@ import yaml  # noqa: E402
 
 from helpers import process_with  # noqa: E402
 
+from formation_ros.runner import executable  # noqa: E402
+
 PAPER = ROOT / "config" / "paper.yaml"
 PY = sys.executable
-BIN = Path(sys.executable).parent
 _domain = [20 + os.getpid() % 60]
 
 
@@ -210,7 +211,7 @@ def case_recorder_dead(args) -> tuple[str, str, bool]:
     rec = None
     deadline = time.monotonic() + 60
     while rec is None and time.monotonic() < deadline:
-        rec = process_with(proc.pid, "bin/recorder")
+        rec = process_with(proc.pid, executable("recorder")[-1])
         time.sleep(0.1)
     time.sleep(5.0)  # record a few seconds first
     os.kill(rec, signal.SIGKILL)
@@ -228,12 +229,12 @@ def sim_and_agents(dom: int, tmp: Path, duration: float = 60.0):
     """The paper scenario's simulator and agents as processes of this script (no runner)."""
     env = dict(os.environ, ROS_DOMAIN_ID=str(dom), PYTHONWARNINGS="ignore::DeprecationWarning")
     base = ["--ros-args", "--params-file", str(PAPER), "-p", "mode:=realtime"]
-    agents = [subprocess.Popen([str(BIN / "agent"), *base, "-r", f"__ns:=/robot_{i}"], env=env,
+    agents = [subprocess.Popen([*executable("agent"), *base, "-r", f"__ns:=/robot_{i}"], env=env,
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
               for i in range(6)]
 
     def simulator():
-        return subprocess.Popen([str(BIN / "simulator"), *base, "-p", f"duration:={duration}"], env=env,
+        return subprocess.Popen([*executable("simulator"), *base, "-p", f"duration:={duration}"], env=env,
                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                                 start_new_session=True)
 
@@ -415,11 +416,11 @@ def hosts_case(name: str, discovery: str, peers: bool, want_ok: bool):
             base = ["--ros-args", "--params-file", str(PAPER), "-p", "mode:=realtime"]
             for i in range(6):
                 h = HOSTS[1 + i % 2]
-                procs.append(subprocess.Popen(["ip", "netns", "exec", h, str(BIN / "agent"), *base, "-r",
+                procs.append(subprocess.Popen(["ip", "netns", "exec", h, *executable("agent"), *base, "-r",
                                                f"__ns:=/robot_{i}"], env=env_for(h), stdout=subprocess.DEVNULL,
                                               stderr=subprocess.DEVNULL, start_new_session=True))
             t0 = time.monotonic()
-            sim = subprocess.Popen(["ip", "netns", "exec", HOSTS[0], str(BIN / "simulator"), *base,
+            sim = subprocess.Popen(["ip", "netns", "exec", HOSTS[0], *executable("simulator"), *base,
                                     "-p", f"trajectory_file:={traj}", "-p", "step_timeout:=10.0"],
                                    env=env_for(HOSTS[0]), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                                    text=True, start_new_session=True)

@@ -142,7 +142,9 @@ def test_agent_killed_and_restarted_its_robot_stops_then_converges(ros, tmp_path
         **{k: v for k, v in {**sc.shared, **sc.simulator}.items() if not (isinstance(v, tuple) and not v)})))
     env = dict(os.environ, ROS_DOMAIN_ID=str(ros.context.get_domain_id()),
                PYTHONWARNINGS="ignore::DeprecationWarning")
-    exe = [str(os.path.join(os.path.dirname(sys.executable), "agent")), "--ros-args", "--params-file", str(path)]
+    from formation_ros.runner import executable
+
+    exe = executable("agent") + ["--ros-args", "--params-file", str(path)]
 
     def agent(name):
         return subprocess.Popen(exe + ["-r", f"__ns:=/{name}"], env=env, stdout=subprocess.DEVNULL,

@@ -115,7 +115,7 @@ def test_simulator_drops_nan_command_and_stays_finite(ros):
     good.linear.x = 0.5
     pub.publish(good)
     wait_for(ex, lambda: sim.cmd[0, 0] == 0.5, what="the valid command")
-    for field in ("lx", "az", "ly"):
+    for k, field in enumerate(("lx", "az", "ly")):
         bad = Twist()
         bad.linear.x = 0.5
         if field == "lx":
@@ -124,8 +124,8 @@ def test_simulator_drops_nan_command_and_stays_finite(ros):
             bad.angular.z = float("inf")
         else:
             bad.linear.y = float("nan")
-        pub.publish(bad)
-    wait_for(ex, lambda: sim.dropped[0] == 3, what="three dropped commands")
+        pub.publish(bad)  # one at a time: commands are latest-value (depth 1)
+        wait_for(ex, lambda: sim.dropped[0] == k + 1, what=f"dropped command {k + 1}")
     n = len(odoms)
     wait_for(ex, lambda: len(odoms) > n + 10, what="more odometry")
     assert np.all(np.isfinite(sim.poses))

@@ -156,7 +156,9 @@ def case_agent_restart(args) -> tuple[str, str, bool]:
     """Kill robot_2's agent (SIGKILL) once it drives, restart it 2 s later."""
     dom = next_domain()
     mon = Monitor(dom, ["robot_2"])
-    proc = run_cmd(str(PAPER), "--processes", "--mode", "realtime", "--json", "-q", domain=dom)
+    # 30 s: the restarted robot loses about 3 s and still has time to reach the circle
+    proc = run_cmd(str(PAPER), "--processes", "--mode", "realtime", "--duration", "30", "--json", "-q",
+                   domain=dom)
     try:
         victim = agent_once_driving(proc, mon)
         cmdline = open(f"/proc/{victim}/cmdline", "rb").read().split(b"\0")[:-1]

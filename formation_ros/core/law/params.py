@@ -38,6 +38,7 @@ class LawParams:
             self, "obstacle_radii", np.asarray(self.obstacle_radii, dtype=float).reshape(-1)
         )
         # plain-float copies for control_one
+        object.__setattr__(self, "_target", tuple(float(c) for c in self.target))
         object.__setattr__(self, "_obstacles_list", [tuple(o) for o in self.obstacle_centers.tolist()])
         object.__setattr__(self, "_radii_list", self.obstacle_radii.tolist())
 

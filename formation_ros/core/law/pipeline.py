@@ -1,5 +1,9 @@
 """The law chained: eq. 27 then both saturations and eq. 2, for n agents (:func:`control`)
 and for one agent in plain floats (:func:`control_one`, the agent node's hot path).
+
+Both compute the plain formulas first; where those overflow (a non-finite command, or a
+nonzero ``u`` that came out as ``(0, 0)``) they fall back to
+:func:`~.scaled.control_scaled`, the same law in scaled form, right for any finite input.
 """
 from __future__ import annotations
 
@@ -12,6 +16,7 @@ from .geometry import control_point, perp, radius_error, unicycle_mapping
 from .params import LawParams
 from .regulator import obstacle_distance, regulator
 from .saturation import saturate_planar, saturate_unicycle
+from .scaled import control_scaled
 
 __all__ = ['command', 'control', 'control_one']
 
@@ -35,9 +40,16 @@ def control(poses: np.ndarray, sign: np.ndarray, p: LawParams) -> tuple[np.ndarr
     """
     d = p.control_point_offset
     q = control_point(poses, d)
-    u = saturate_planar(command(q, sign, p), p.u_max)
-    v, w = unicycle_mapping(poses[:, 2], u, d)
-    return saturate_unicycle(v, w, p.v_max, p.w_max)
+    with np.errstate(over="ignore", invalid="ignore", under="ignore"):
+        u0 = command(q, sign, p)
+        u = saturate_planar(u0, p.u_max)
+        v, w = unicycle_mapping(poses[:, 2], u, d)
+        v, w = saturate_unicycle(v, w, p.v_max, p.w_max)
+        overflowed = ~(np.isfinite(v) & np.isfinite(w)) | ((v == 0.0) & (w == 0.0) & (u0 != 0.0).any(axis=1))
+    if overflowed.any():
+        for i in np.flatnonzero(overflowed):
+            v[i], w[i] = control_scaled(*poses[i].tolist(), sign[i].tolist(), p)
+    return v, w
 
 
 def control_one(x: float, y: float, theta: float, sign, p: LawParams) -> tuple[float, float, float, float]:
@@ -53,17 +65,18 @@ def control_one(x: float, y: float, theta: float, sign, p: LawParams) -> tuple[f
     d = p.control_point_offset
     c, s = math.cos(theta), math.sin(theta)
     qx, qy = x + d * c, y + d * s  # eq. 3
-    dx, dy = qx - p.target[0], qy - p.target[1]
+    dx, dy = qx - p._target[0], qy - p._target[1]
     e = dx * dx + dy * dy - p.circle_radius * p.circle_radius  # eq. 13
     ux, uy = -p.k_a * e * dx, -p.k_a * e * dy  # eq. 12
     if len(p.obstacle_radii):
         acc = 0.0
         for (ox, oy), r, sj in zip(p._obstacles_list, p._radii_list, sign):
-            delta = max(abs(math.sqrt((qx - ox) ** 2 + (qy - oy) ** 2) - r), p.distance_epsilon)  # eq. 26
+            delta = max(abs(math.hypot(qx - ox, qy - oy) - r), p.distance_epsilon)  # eq. 26
             acc += sj / delta
         nu = p.k_nu * e * acc  # eq. 29
         ux, uy = ux - nu * dy, uy + nu * dx  # eq. 27
-    norm = math.sqrt(ux * ux + uy * uy)
+    norm = math.hypot(ux, uy)
+    u0 = ux != 0.0 or uy != 0.0
     if norm > p.u_max:  # saturation 1
         ux, uy = ux * (p.u_max / norm), uy * (p.u_max / norm)
     v, w = c * ux + s * uy, (c * uy - s * ux) / d  # eq. 2
@@ -72,4 +85,7 @@ def control_one(x: float, y: float, theta: float, sign, p: LawParams) -> tuple[f
         f = min(f, p.v_max / abs(v))
     if abs(w) > 0.0:
         f = min(f, p.w_max / abs(w))
-    return f * v, f * w, qx, qy
+    v, w = f * v, f * w
+    if not (math.isfinite(v) and math.isfinite(w)) or (u0 and v == 0.0 and w == 0.0):
+        v, w = control_scaled(x, y, theta, sign, p)  # the plain formulas overflowed
+    return v, w, qx, qy

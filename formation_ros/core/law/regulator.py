@@ -16,7 +16,7 @@ def obstacle_distance(
     Returns ``(n, m)``: one column per obstacle.
     """
     diff = q[:, None, :] - centers[None, :, :]
-    return np.maximum(np.abs(np.sqrt(np.einsum("ijk,ijk->ij", diff, diff)) - radii[None, :]), eps)
+    return np.maximum(np.abs(np.hypot(diff[..., 0], diff[..., 1]) - radii[None, :]), eps)
 
 
 def side_sign(q0: np.ndarray, target: np.ndarray, centers: np.ndarray) -> np.ndarray:
@@ -26,10 +26,23 @@ def side_sign(q0: np.ndarray, target: np.ndarray, centers: np.ndarray) -> np.nda
     the paper's ``-sign([y0 - L(x0)][Cx - Ox])`` as a cross product, also right when the
     line from C to O is vertical.  Returns ``(n, m)``, one column per obstacle.
     """
-    to_o = centers - target  # (m, 2)
-    to_q = q0 - target  # (n, 2)
-    cross = to_o[None, :, 0] * to_q[:, None, 1] - to_o[None, :, 1] * to_q[:, None, 0]
+    with np.errstate(over="ignore", invalid="ignore"):
+        cross = _cross(centers - target, q0 - target)
+        if not np.isfinite(cross).all():  # overflow: the same signs from vectors scaled down
+            to_o, to_q = _unit_scale(0.25 * centers - 0.25 * target), _unit_scale(0.25 * q0 - 0.25 * target)
+            cross = np.where(np.isfinite(cross), cross, _cross(to_o, to_q))
     return np.where(cross > 0.0, 1.0, -1.0)
+
+
+def _cross(to_o: np.ndarray, to_q: np.ndarray) -> np.ndarray:
+    """``(n, m)`` cross products of ``to_o (m, 2)`` with ``to_q (n, 2)``."""
+    return to_o[None, :, 0] * to_q[:, None, 1] - to_o[None, :, 1] * to_q[:, None, 0]
+
+
+def _unit_scale(a: np.ndarray) -> np.ndarray:
+    """Rows divided by their largest absolute component (zero rows stay zero)."""
+    m = np.abs(a).max(axis=1, keepdims=True)
+    return a / np.where(m > 0.0, m, 1.0)
 
 
 def paper_side_sign(q0: np.ndarray, target: np.ndarray, centers: np.ndarray) -> np.ndarray:

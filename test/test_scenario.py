@@ -56,7 +56,7 @@ def test_non_finite_list_entries_refused(doc):
     refuse(d, "obstacles.x[0]", "finite")
     d = copy.deepcopy(doc)
     sim(d)["initial_poses"]["robot_2"] = [1.0, 2.0, float("nan")]
-    refuse(d, "initial_poses.robot_2[2]", "finite")
+    refuse(d, "simulator.initial_poses.robot_2[2]", "finite")
 
 
 @pytest.mark.parametrize("value", [0.0, -0.1])
@@ -96,7 +96,7 @@ def test_rates_must_be_positive(doc, value):
     refuse(d, "control_rate", "must be > 0")
     d = copy.deepcopy(doc)
     sim(d)["simulation_rate"] = value
-    refuse(d, "simulation_rate", "must be > 0")
+    refuse(d, "simulator.simulation_rate", "must be > 0")
 
 
 def test_simulation_rate_must_be_a_multiple_of_control_rate(doc):

@@ -8,7 +8,28 @@ import numpy as np
 
 from .unicycle import integrate_arc, integrate_period
 
-__all__ = ["Fleet"]
+__all__ = ["Fleet", "clamp_to_limits", "CLAMP_TOLERANCE", "log_bytes"]
+
+#: A command within this relative margin of a limit is clamped but not counted: rounding
+#: of a law that saturates at exactly the same limit, not a command beyond it.
+CLAMP_TOLERANCE = 1e-9
+
+
+def clamp_to_limits(v, w, v_max: float, w_max: float):
+    """A robot driver's hardware limits: ``(v, w)`` clamped to ``|v| <= v_max``,
+    ``|w| <= w_max`` (m/s, rad/s), each on its own, and whether each was beyond its limit
+    (by more than :data:`CLAMP_TOLERANCE`).  Scalars or arrays."""
+    beyond = (np.abs(v) > v_max * (1.0 + CLAMP_TOLERANCE)) | (np.abs(w) > w_max * (1.0 + CLAMP_TOLERANCE))
+    return np.clip(v, -v_max, v_max), np.clip(w, -w_max, w_max), beyond
+
+
+def log_bytes(n: int, samples: int, odometry_samples: int) -> int:
+    """Memory (bytes) the logs of a :class:`Fleet` of ``n`` robots take after ``samples``
+    integration samples and ``odometry_samples`` published odometry sets: one ``(n, 3)``
+    array (about 112 bytes of header plus ``24 n``) and a time per sample, then the
+    stacked copy :meth:`Fleet.trajectory` makes at the end."""
+    per = 112 + 24 * n + 32
+    return samples * (per + 24 * n) + odometry_samples * (per + 24 * n)
 
 
 class Fleet:
@@ -19,10 +40,12 @@ class Fleet:
     :meth:`odometry`), on which runs are scored.
     """
 
-    def __init__(self, poses0, dt: float, substeps: int):
+    def __init__(self, poses0, dt: float, substeps: int, v_max: float = np.inf, w_max: float = np.inf):
         self.poses = np.array(poses0, dtype=float).reshape(-1, 3)
         self.n = self.poses.shape[0]
         self.cmd = np.zeros((self.n, 2))
+        self.v_max, self.w_max = v_max, w_max  # the robots' own limits (m/s, rad/s)
+        self.clamped = np.zeros(self.n, dtype=int)  # commands beyond those limits, per robot
         self.dt = dt
         self.substeps = substeps
         self.t = 0.0
@@ -30,6 +53,15 @@ class Fleet:
         self._hist = [self.poses.copy()]
         self._odom_stamps: list[int] = []
         self._odom_poses: list[np.ndarray] = []
+
+    def command(self, i: int, v: float, w: float) -> bool:
+        """Hold ``(v, w)`` for robot ``i``, clamped to the robots' limits; True (and
+        counted) when it was beyond them."""
+        cv, cw, beyond = clamp_to_limits(v, w, self.v_max, self.w_max)
+        self.cmd[i] = (cv, cw)
+        if beyond:
+            self.clamped[i] += 1
+        return bool(beyond)
 
     def advance_period(self) -> None:
         """One control period (``substeps`` exact arcs from the held commands), lock-step:

@@ -33,7 +33,7 @@ from .schema import (
     rule_robot_names,
 )
 
-__all__ = ["Robot", "Scenario", "load_scenario", "parse_scenario", "SHARED", "SIMULATOR", "RECORDER"]
+__all__ = ["Robot", "Scenario", "load_scenario", "parse_scenario", "yaml_load", "SHARED", "SIMULATOR", "RECORDER"]
 
 SHARED = "/**"
 SIMULATOR = "simulator"
@@ -86,6 +86,13 @@ class Scenario:
     radius_tolerance = property(lambda self: self.shared["claims.radius_tolerance"])
     simulation_rate = property(lambda self: self.simulator["simulation_rate"])
     cmd_timeout = property(lambda self: self.simulator["cmd_timeout"])
+
+    @property
+    def robot_limits(self) -> tuple[float, float]:
+        """The simulated robots' own ``(v_max, w_max)`` (m/s, rad/s): the simulator
+        section's, else the law's."""
+        return (self.simulator.get("v_max", self.shared["v_max"]),
+                self.simulator.get("w_max", self.shared["w_max"]))
 
     @property
     def substeps(self) -> int:
@@ -148,20 +155,46 @@ def parse_scenario(doc: Any, text: str = "", path: str = "") -> Scenario:
                     text=text, path=path)
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario file.  Raises :class:`ScenarioError` on any problem."""
+_FLOAT_RE = (r"^(?:[-+]?(?:[0-9]+\.[0-9]*|\.[0-9]+|[0-9]+)[eE][-+]?[0-9]+"
+             r"|[-+]?(?:[0-9]+\.[0-9]*|\.[0-9]+)"
+             r"|[-+]?(?:[iI][nN][fF](?:[iI][nN][iI][tT][yY])?|[nN][aA][nN])"
+             r"|[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$")
+_LOADER = None
+
+
+def yaml_load(text: str, where: str = "(file)"):
+    """Parse a parameters file as ROS 2 reads it: PyYAML's safe loader, except that a
+    number ROS 2 reads as a double is a float here too (``1e9``, ``1.0e9``, ``inf``,
+    ``nan``: YAML 1.1, which PyYAML follows, makes them strings), so that a file means
+    the same to ``simulate`` as to the nodes."""
+    import re
+
     import yaml  # PyYAML comes with rclpy; imported here so the law needs only numpy
 
+    global _LOADER
+    if _LOADER is None:
+        class Loader(yaml.SafeLoader):
+            pass
+
+        Loader.add_implicit_resolver("tag:yaml.org,2002:float", re.compile(_FLOAT_RE),
+                                     list("-+0123456789.iInN"))
+        _LOADER = Loader
+    try:
+        return yaml.load(text, Loader=_LOADER)
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        at = f"line {mark.line + 1}" if mark is not None else "YAML"
+        problem = getattr(err, "problem", None) or str(err).splitlines()[0]
+        raise ScenarioError(f"{where}:{at}", f"not valid YAML ({problem})") from None
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file.  Raises :class:`ScenarioError` on any problem."""
     p = Path(path)
     try:
         text = p.read_text()
     except OSError as err:
         raise ScenarioError(str(p), f"cannot read the file ({err.strerror or err})") from None
-    try:
-        doc = yaml.safe_load(text)
-    except yaml.YAMLError as err:
-        mark = getattr(err, "problem_mark", None)
-        where = f"line {mark.line + 1}" if mark is not None else "YAML"
-        problem = getattr(err, "problem", None) or str(err).splitlines()[0]
-        raise ScenarioError(f"{p}:{where}", f"not valid YAML ({problem})") from None
-    return parse_scenario(doc, text=text, path=str(p))
+    except UnicodeDecodeError:
+        raise ScenarioError(str(p), "not a text file (a ROS 2 parameters file is YAML in UTF-8)") from None
+    return parse_scenario(yaml_load(text, str(p)), text=text, path=str(p))

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Callable, Mapping
 
 import numpy as np
@@ -33,7 +33,7 @@ import numpy as np
 from .law import LawParams, control_point
 
 __all__ = [
-    "ScenarioError", "Key", "MODES",
+    "ScenarioError", "Key", "MODES", "INHERIT",
     "LAW_KEYS", "RUN_KEYS", "SHARED_KEYS", "SIMULATOR_KEYS", "NODE_KEYS", "SIMULATOR_NODE_KEYS",
     "RECORDER_KEYS", "POSE_KEY", "AGENT_KEYS", "SIMULATOR_NODE_PARAMS", "TOPIC_KEYS", "AGENT_TOPIC_KEYS",
     "SIMULATOR_TOPIC_KEYS", "CMD_VEL_TYPES", "RELIABILITIES", "POSE_SOURCES", "QOS_TOPICS",
@@ -56,6 +56,18 @@ class ScenarioError(ValueError):
         self.field = field
         self.reason = reason
         super().__init__(f"{field}: {reason}")
+
+
+class _Inherit:
+    """The default of a simulator key that takes the shared section's value of the same name."""
+
+    def __repr__(self) -> str:
+        return "the law's"
+
+
+#: Default of a key whose value, when the section does not set it, is the shared section's
+#: (as ROS 2 gives a node the ``/**`` value unless its own section sets one).
+INHERIT = _Inherit()
 
 
 @dataclass(frozen=True)
@@ -204,6 +216,11 @@ SIMULATOR_KEYS: dict[str, Key] = {
     "step_timeout": Key("float", 5.0, positive, "s",
                         "lockstep: wall time to wait for an agent's command before the step "
                         "proceeds with that robot stopped", "> 0"),
+    "v_max": Key("float", INHERIT, positive, "m/s",
+                 "the simulated robot's own limit on abs(v): a command beyond it is clamped, counted and "
+                 "warned about, as a robot driver does (default: the law's v_max)", "> 0"),
+    "w_max": Key("float", INHERIT, positive, "rad/s",
+                 "the simulated robot's own limit on abs(w), like v_max (default: the law's w_max)", "> 0"),
     "initial_poses.<robot>": POSE_KEY,
 }
 
@@ -259,6 +276,8 @@ SIMULATOR_NODE_PARAMS: dict[str, Key] = {
     **{k: RUN_KEYS[k] for k in ("robots", "control_rate", "duration", "mode")},
     **{k: LAW_KEYS[k] for k in ("obstacles.x", "obstacles.y", "obstacles.radius", "control_point_offset")},
     **{k: v for k, v in SIMULATOR_KEYS.items() if "<" not in k},
+    # a node gets the shared section's v_max/w_max unless its own section sets them
+    **{k: replace(SIMULATOR_KEYS[k], default=LAW_KEYS[k].default) for k in ("v_max", "w_max")},
     **SIMULATOR_NODE_KEYS,
     **SIMULATOR_TOPIC_KEYS,
 }
@@ -353,13 +372,16 @@ def read_keys(values: Mapping[str, Any], keys: Mapping[str, Key], section: str =
         key = keys.get(name) or extra(name)
         if key is None:
             raise ScenarioError(f"{section}.{name}" if section else name, "unknown key")
-        out[name] = check_value(name, key, value)
+        try:
+            out[name] = check_value(name, key, value)
+        except ScenarioError as err:  # named as in the file: simulator.simulation_rate
+            raise ScenarioError(f"{section}.{err.field}" if section else err.field, err.reason) from None
     for name, key in keys.items():
-        if "<" in name or name in out:
+        if "<" in name or name in out or key.default is INHERIT:
             continue
         if key.default is None:
             if required:
-                raise ScenarioError(name, "is required")
+                raise ScenarioError(f"{section}.{name}" if section else name, "is required")
             continue
         out[name] = key.default if not isinstance(key.default, list) else tuple(key.default)
     return out
@@ -407,6 +429,15 @@ def substeps_of(simulation_rate: float, control_rate: float, field: str = "simul
     return int(round(ratio))
 
 
+def rule_control_steps(v, where) -> None:
+    """A run has at least one control step: ``duration >= 1 / control_rate``."""
+    steps = v["duration"] * v["control_rate"]
+    if round(steps) < 1:
+        raise ScenarioError(
+            "duration", f"must be at least one control period, 1/control_rate = {1.0 / v['control_rate']:.6g} s "
+            f"(got {v['duration']:g} s: {steps:.3g} control steps)")
+
+
 def rule_substeps(v, where) -> None:
     substeps_of(v["simulation_rate"], v["control_rate"], where("simulation_rate"))
 
@@ -439,6 +470,7 @@ RULES: tuple[tuple[tuple[str, ...], Callable], ...] = (
     (_OBSTACLES, rule_obstacles),
     (_OBSTACLES + ("target", "circle_radius"), rule_obstacle_off_target_circle),
     (("robots",), rule_robot_names),
+    (("duration", "control_rate"), rule_control_steps),
     (("simulation_rate", "control_rate"), rule_substeps),
     (("odom_rate", "simulation_rate"), rule_odom_rate),
     (_OBSTACLES + ("robots", "control_point_offset"), rule_poses),

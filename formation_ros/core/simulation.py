@@ -11,24 +11,28 @@ from typing import Callable
 
 import numpy as np
 
+from .fleet import clamp_to_limits
 from .law import LawParams, control, control_point, side_sign
+from .memory import check_fits
 from .scenario import Scenario
 from .unicycle import integrate_period
 
-__all__ = ["Trajectory", "simulate", "run_loop"]
+__all__ = ["Trajectory", "simulate", "run_loop", "simulate_bytes", "check_simulate_memory"]
 
 
 @dataclass(frozen=True)
 class Trajectory:
     """A run as arrays: ``times (T,)`` s, ``poses (T, n, 3)``, ``control_points (T, n, 2)`` m,
     ``commands (T, n, 2)`` = the ``(v, w)`` held from each sample on (m/s, rad/s; the
-    last row repeats the one before), ``names`` the robots."""
+    last row repeats the one before), ``names`` the robots, ``clamped (n,)`` the commands
+    beyond the robots' own limits (clamped to them)."""
 
     times: np.ndarray
     poses: np.ndarray
     control_points: np.ndarray
     commands: np.ndarray
     names: tuple[str, ...]
+    clamped: np.ndarray = None
 
 
 def run_loop(
@@ -39,14 +43,20 @@ def run_loop(
     dt: float,
     record: bool = True,
     progress: Callable[[int, int], None] | None = None,
+    robot_limits: tuple[float, float] = (np.inf, np.inf),
+    clamped: np.ndarray | None = None,
 ):
     """The loop itself: ``control_steps`` periods of ``substeps`` arcs of ``dt`` s each.
+    The law's commands are clamped to ``robot_limits`` ``(v_max, w_max)``, the robots'
+    own, as the simulator node does; ``clamped (n,)``, when given, counts the commands
+    that were beyond them.
 
     Returns ``(poses_history (T, n, 3), commands (T, n, 2))`` with
     ``T = control_steps * substeps + 1`` when ``record``, else the final poses only.
     """
     poses = np.array(poses0, dtype=float)
     n = poses.shape[0]
+    v_lim, w_lim = robot_limits
     sign = side_sign(control_point(poses, law.control_point_offset), law.target, law.obstacle_centers)
     if record:
         total = control_steps * substeps + 1
@@ -56,7 +66,9 @@ def run_loop(
     every = max(1, control_steps // 100)
     k = 0
     for step in range(control_steps):
-        v, w = control(poses, sign, law)
+        v, w, beyond = clamp_to_limits(*control(poses, sign, law), v_lim, w_lim)
+        if clamped is not None:
+            clamped += beyond
         period = integrate_period(poses, v, w, dt, substeps)
         poses = period[-1]
         if record:
@@ -76,11 +88,33 @@ def simulate(scenario: Scenario, progress: Callable[[int, int], None] | None = N
     """Run ``scenario`` headless for its ``duration``; ``law`` overrides its law parameters
     (tests use it to switch the regulator off, which a scenario file may not)."""
     law = scenario.law if law is None else law
+    check_simulate_memory(scenario)
     sub = scenario.substeps
     dt = 1.0 / scenario.simulation_rate
     steps = scenario.control_steps
-    hist, cmds = run_loop(scenario.initial_poses, law, steps, sub, dt, progress=progress)
+    clamped = np.zeros(len(scenario.names), dtype=int)
+    hist, cmds = run_loop(scenario.initial_poses, law, steps, sub, dt, progress=progress,
+                          robot_limits=scenario.robot_limits, clamped=clamped)
     times = np.arange(hist.shape[0]) * dt
     q = control_point(hist, law.control_point_offset)
     return Trajectory(times=times, poses=hist, control_points=q, commands=cmds,
-                      names=tuple(scenario.names))
+                      names=tuple(scenario.names), clamped=clamped)
+
+
+def simulate_bytes(scenario: Scenario) -> float:
+    """Memory (bytes) :func:`simulate` and scoring its result take: per integration sample
+    and robot, the pose, the command and the control point (7 floats) and about as much
+    again in temporaries; per control instant a few more for the scores."""
+    n = len(scenario.names)
+    samples = float(scenario.control_steps) * scenario.substeps + 1
+    return 8.0 * n * (14 * samples + 12 * (scenario.control_steps + 1))
+
+
+def check_simulate_memory(scenario: Scenario, available: int | None = None) -> None:
+    """Refuse, before allocating, a scenario whose headless run does not fit in memory;
+    the field blamed is the larger factor (``duration`` or ``simulator.simulation_rate``)."""
+    field = "simulator.simulation_rate" if scenario.substeps > scenario.control_steps else "duration"
+    samples = float(scenario.control_steps) * scenario.substeps + 1
+    check_fits(simulate_bytes(scenario), field,
+               f"simulate: {samples:.3g} samples x {len(scenario.names)} robots "
+               f"({scenario.duration:g} s at {scenario.simulation_rate:g} Hz)", available)

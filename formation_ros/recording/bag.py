@@ -278,7 +278,12 @@ class BagContents:
     @property
     def scenario_text(self) -> str | None:
         data = self.attachments.get(SCENARIO_ATTACHMENT)
-        return None if data is None else data.decode()
+        if data is None:
+            return None
+        try:
+            return data.decode()
+        except UnicodeDecodeError:
+            raise BagError(f"attachment {SCENARIO_ATTACHMENT!r} is not text") from None
 
 
 def read_bag(path: str | Path) -> BagContents:

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.scenario import Scenario, parse_scenario
+from ..core.scenario import Scenario, parse_scenario, yaml_load
 from ..core.schema import ScenarioError
 from ..core.stamps import stamp_ns
 from ..core.unicycle import planar_pose
@@ -60,15 +60,16 @@ def decoder(bag: BagContents, type_name: str, path: str = ""):
 
 def load_recorded_run(path: str | Path) -> RecordedRun:
     """Read ``path``; raises :class:`BagError` (one line) when it is not a formation run."""
-    import yaml
-
     bag = read_bag(path)
-    text = bag.scenario_text
+    try:
+        text = bag.scenario_text
+    except BagError as err:
+        raise BagError(f"{path}: {err}") from None
     if text is None:
         raise BagError(f"{path}: no scenario inside (attachment 'scenario.yaml'): "
                        "was it recorded by formation_ros?")
     try:
-        scenario = parse_scenario(yaml.safe_load(text), text=text, path=str(path))
+        scenario = parse_scenario(yaml_load(text), text=text, path=str(path))
     except ScenarioError as err:
         raise BagError(f"{path}: the scenario inside is invalid: {err}") from None
     names = tuple(scenario.names)
@@ -84,7 +85,10 @@ def load_recorded_run(path: str | Path) -> RecordedRun:
         i = index.get(m.topic)
         if i is None:
             continue
-        msg = decode(m.data)
+        try:
+            msg = decode(m.data)
+        except Exception as err:  # bytes the schema does not describe: a damaged file
+            raise BagError(f"{path}: a message on {m.topic} cannot be decoded ({type(err).__name__}: {err})") from None
         pose = planar_pose(msg.pose.pose)
         ns = stamp_ns(msg.header.stamp)
         if pose is not None and ns not in series[i]:  # a resent step is the same sample

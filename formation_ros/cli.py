@@ -1,20 +1,63 @@
 """The ``formation-ros`` command line: ``formation-ros SUBCOMMAND ...``.
 
-A user mistake (bad scenario, bad option) prints one line ``formation-ros: error: ...``
-and exits with code 2; never a traceback.
+A user mistake (bad scenario, bad option, bad bag) prints one line
+``formation-ros: error: ...`` and exits with code 2; never a traceback.  Exit codes (the
+README's table): 0 done, 1 a claim failed with ``--strict`` or the run could not finish,
+2 bad input, 130 interrupted (SIGINT or SIGTERM), 141 stdout closed early (``| head``).
 """
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import signal
 import sys
 
 from . import __version__
 from .core.scenario import load_scenario
-from .core.schema import ScenarioError
+from .core.schema import Key, ScenarioError, check_value, nonnegative, positive
 from .recording.bag import BagError
 
-__all__ = ["main", "Progress", "print_report"]
+__all__ = ["main", "Progress", "print_report", "OPTIONS", "EXIT_CODES"]
+
+#: Exit codes, the same for every command and both layouts of ``run``.
+EXIT_CODES = {0: "done", 1: "a claim failed (--strict) or the run could not finish",
+              2: "bad input: scenario, option, bag, node argument", 130: "interrupted (SIGINT or SIGTERM)",
+              141: "stdout closed before the output was written (e.g. | head)"}
+
+#: Every numeric option, checked as a scenario value is (finite, typed, in range), by one
+#: table for every command that takes it; errors name the option, never the scenario file.
+OPTIONS = {
+    "duration": ("--duration", Key("float", None, positive, "s", "length of the run", "> 0")),
+    "rate": ("--rate", Key("float", None, positive, "", "playback speed", "> 0")),
+    "clock_rate": ("--clock-rate", Key("float", None, positive, "Hz", "/clock rate", "> 0")),
+    "wait": ("--wait", Key("float", None, nonnegative, "s", "wait for subscribers", ">= 0")),
+    "domain": ("--domain", Key("int", None, lambda d: None if 0 <= d <= 232 else
+                               "must be a ROS domain id from 0 to 232", "", "ROS domain", "0 to 232")),
+}
+
+
+class OptionError(ScenarioError):
+    """A bad command-line option: named by its flag, never blamed on the scenario file."""
+
+
+def check_options(args) -> None:
+    """Check every numeric option ``args`` has (see :data:`OPTIONS`)."""
+    for attr, (flag, key) in OPTIONS.items():
+        value = getattr(args, attr, None)
+        if value is None:
+            continue
+        try:
+            check_value(flag, key, float(value) if key.kind == "float" else value)
+        except ScenarioError as err:
+            raise OptionError(flag, err.reason) from None
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, with its errors on one line like every other error here."""
+
+    def error(self, message):
+        self.exit(2, f"formation-ros: error: {message} (see {self.prog} --help)\n")
 
 
 class Progress:
@@ -68,23 +111,47 @@ def _cmd_simulate(args) -> int:
     traj = simulate(sc, progress=prog)
     k = sc.substeps  # scored at the control instants, where the simulator node publishes odometry
     report = score_poses(traj.times[::k], traj.poses[::k], traj.names, sc)
+    clamped = int(traj.clamped.sum())
     print_report(report, args.json,
-                 f"{sc.path}: {len(sc.robots)} robots, {sc.duration:g} s, headless simulation")
+                 f"{sc.path}: {len(sc.robots)} robots, {sc.duration:g} s, headless simulation"
+                 + (f", {clamped} commands clamped to the robots' limits" if clamped else ""))
     return 1 if args.strict and not report.passed else 0
+
+
+def _counts(res) -> str:
+    """What a run dropped and clamped, for its header line ("" when nothing)."""
+    parts = []
+    cmd = int(res.dropped.sum())
+    agents = res.agent_dropped or []
+    odom = sum(x for x in agents if x is not None)
+    if cmd or odom:
+        parts.append(f"{cmd + odom} non-finite messages dropped ({cmd} cmd_vel by the simulator, "
+                     f"{odom} odom by the agents)")
+    unknown = sum(1 for x in agents if x is None)
+    if unknown:
+        parts.append(f"{unknown} agents' drop counts unknown (killed)")
+    clamped = 0 if res.clamped is None else int(res.clamped.sum())
+    if clamped:
+        parts.append(f"{clamped} commands clamped to the robots' limits")
+    return "".join(f", {p}" for p in parts)
 
 
 def _cmd_run(args) -> int:
     import os
 
     from .core.metrics import score_poses
-    from .runner import RunError, RunOptions, run_in_process, run_processes
+    from .runner import RunError, RunOptions, preflight, resolve_domain, run_in_process, run_processes
 
+    check_options(args)
     sc = load_scenario(args.scenario)
     if args.duration is not None:
-        if not args.duration > 0:
-            raise ScenarioError("--duration", f"must be > 0 (got {args.duration})")
-        sc = sc.with_values(duration=args.duration)
+        try:
+            sc = sc.with_values(duration=args.duration)
+        except ScenarioError as err:  # e.g. shorter than one control period: the option's fault
+            raise OptionError("--duration", err.reason) from None
     mode = args.mode or sc.mode
+    resolve_domain(sc, args.domain)  # ROS_DOMAIN_ID too, before anything starts
+    preflight(sc, args.processes, args.bag, mode)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     prog = Progress("run", enabled=not args.quiet)
     layout = "one process per node" if args.processes else "one process"
@@ -92,16 +159,16 @@ def _cmd_run(args) -> int:
         print(f"run: {len(sc.robots)} agents + simulator over DDS, {mode}, {layout}", file=sys.stderr)
     try:
         opts = RunOptions(mode=mode, domain=args.domain, executor=args.executor, progress=prog,
-                          log_level="info" if args.verbose else "warn", bag=args.bag)
+                          log_level="info" if args.verbose else "warn", bag=args.bag,
+                          start_progress=Progress("starting nodes", enabled=not args.quiet))
         res = (run_processes if args.processes else run_in_process)(sc, opts)
     except RunError as err:
         print(f"formation-ros: error: {err}", file=sys.stderr)
-        return 1
+        return err.code
     report = score_poses(res.odom_times, res.odom_poses, res.names, sc)
-    dropped = int(res.dropped.sum())
     print_report(report, args.json,
                  f"{sc.path}: {len(sc.robots)} robots, {res.odom_times[-1]:.2f} s, DDS {mode} ({layout}), "
-                 f"{res.wall_time:.1f} s wall" + (f", {dropped} non-finite commands dropped" if dropped else ""))
+                 f"{res.wall_time:.1f} s wall" + _counts(res))
     return 1 if args.strict and not report.passed else 0
 
 
@@ -134,38 +201,45 @@ def _cmd_plot(args) -> int:
 
 
 def _cmd_replay(args) -> int:
+    check_options(args)
     import rclpy
     from rclpy.context import Context
     from rclpy.node import Node
+    from rclpy.signals import SignalHandlerOptions
 
     from .nodes.replay import Replayer
     from .recording.bag import read_bag
-    from .runner import env_domain
+    from .runner import _signals_to_flag, resolve_domain
 
+    domain = resolve_domain(None, args.domain)
     bag = read_bag(args.bag)
-    domain = args.domain if args.domain is not None else env_domain()
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=domain, args=[])
-    node = None
-    try:
-        node = Node("replay", context=ctx)
-        r = Replayer(node, bag, args.rate, args.topics, args.clock, args.clock_rate)
-        if args.wait > 0:
-            r.wait_for_subscribers(args.wait, ctx.ok)
-        prog = Progress("replay", enabled=not args.quiet)
-        passes = 0
-        while True:
-            prog.reset()
-            if not r.play(ctx.ok, prog) or not args.loop:
-                break
-            passes += 1
-        r.delivered()
-        print(f"replay: published {r.published} messages on {len(r.publishers)} topics"
-              + (f" ({passes + 1} passes)" if args.loop else ""), file=sys.stderr)
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
+    with _signals_to_flag() as caught:  # Ctrl-C ends the replay (a loop ends so): exit code 0
+        ctx = Context()
+        rclpy.init(context=ctx, domain_id=domain, args=[], signal_handler_options=SignalHandlerOptions.NO)
+        node = None
+
+        def ok() -> bool:
+            return ctx.ok() and not caught
+
+        try:
+            node = Node("replay", context=ctx)
+            r = Replayer(node, bag, args.rate, args.topics, args.clock, args.clock_rate)
+            if args.wait > 0:
+                r.wait_for_subscribers(args.wait, ok)
+            prog = Progress("replay", enabled=not args.quiet)
+            passes = 0
+            while True:
+                prog.reset()
+                if not r.play(ok, prog) or not args.loop:
+                    break
+                passes += 1
+            r.delivered()
+            print(f"replay: published {r.published} messages on {len(r.publishers)} topics"
+                  + (f" ({passes + 1} passes)" if args.loop else ""), file=sys.stderr)
+        finally:
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown(context=ctx)
     return 0
 
 
@@ -179,11 +253,11 @@ def _cmd_recover(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = _Parser(
         prog="formation-ros",
         description="Decentralised formation control around a target (El Kamel, Beji, Abichou 2009).")
     p.add_argument("--version", action="version", version=f"formation-ros {__version__}")
-    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
 
     s = sub.add_parser("simulate", help="run a scenario in the headless simulator (no DDS) and score it")
@@ -242,11 +316,34 @@ def _common_report_options(s: argparse.ArgumentParser) -> None:
     s.add_argument("-q", "--quiet", action="store_true", help="no progress display")
 
 
+def _on_sigterm(signum, frame):
+    from .runner import Interrupted
+
+    raise Interrupted(signum)
+
+
+def _is_option(field: str) -> bool:
+    """An option (``--bag``) or an environment variable (``ROS_DOMAIN_ID``), not a key of
+    the scenario file."""
+    return field.startswith("-") or field.isupper()
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)  # SIGTERM ends it as Ctrl-C does
+    except ValueError:  # not the main thread (a test calling main())
+        previous = None
+    try:
         return args.func(args)
+    except BrokenPipeError:  # `formation-ros ... | head`: the reader is gone, say nothing more
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+        except (OSError, ValueError):
+            pass
+        return 141
     except BagError as err:
         print(f"formation-ros: error: {err}", file=sys.stderr)
         return 2
@@ -256,12 +353,17 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except ScenarioError as err:
         where = getattr(args, "scenario", None)
-        prefix = f"{where}: " if where and not str(err).startswith(str(where)) else ""
-        print(f"formation-ros: error: {prefix}{err}", file=sys.stderr)
+        blame = where and not isinstance(err, OptionError) and not _is_option(err.field) \
+            and not str(err).startswith(str(where))
+        print(f"formation-ros: error: {where + ': ' if blame else ''}{err}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("formation-ros: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as err:
+        name = getattr(err, "signal_name", "SIGINT")
+        print(f"formation-ros: interrupted ({name})", file=sys.stderr)
         return 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -11,10 +11,16 @@ start that same plan from the same node classes:
   on return, on Ctrl-C and on SIGTERM.
 
 Both take :class:`RunOptions` and return a :class:`RunResult` with the simulator's
-trajectory (times, poses) and the published odometry.
+trajectory (times, poses), the published odometry and what was dropped or clamped.
+Before anything starts, :func:`preflight` refuses (one line) what would fail later: more
+robots than the layout handles (:data:`MAX_ROBOTS`), logs that do not fit in memory, an
+output path that cannot be written.  SIGINT and SIGTERM end a run in either layout with
+:class:`Interrupted` (no exception is raised inside a callback).
 """
 from __future__ import annotations
 
+import contextlib
+import json
 import os
 import shutil
 import signal
@@ -28,24 +34,65 @@ from typing import Any, Callable
 
 import numpy as np
 
+from .core.fleet import log_bytes
 from .core.law import control_point
+from .core.memory import check_fits
 from .core.scenario import Scenario
 from .core.stamps import stamp_ns
-from .core.schema import ScenarioError
+from .core.schema import ScenarioError, path_problem
 
 __all__ = ["RunResult", "RunError", "RunOptions", "NodeSpec", "plan_nodes", "resolve_domain", "env_domain",
-           "run_in_process", "run_processes", "executable", "command_line", "PIP_PREFIX"]
+           "run_in_process", "run_processes", "executable", "command_line", "PIP_PREFIX", "preflight",
+           "Interrupted", "MAX_ROBOTS", "check_domain"]
+
+#: The largest number of robots ``run`` takes, per layout (``benchmarks/bench_scale.py``
+#: measures what this machine handles; beyond it, use ``formation-ros simulate``).
+MAX_ROBOTS = {"in_process": 400, "processes": 24}
 
 
 class RunError(RuntimeError):
-    """A run that could not complete (a node failed, a deadline passed)."""
+    """A run that could not complete (a node failed, a deadline passed).  ``code`` is the
+    exit code of the command line: 1, or 2 when a node refused its arguments."""
+
+    def __init__(self, message: str, code: int = 1):
+        super().__init__(message)
+        self.code = code
+
+
+class Interrupted(KeyboardInterrupt):
+    """The run was stopped by SIGINT or SIGTERM (``signal_name``)."""
+
+    def __init__(self, signum: int):
+        self.signal_name = signal.Signals(signum).name
+        super().__init__(self.signal_name)
+
+
+@contextlib.contextmanager
+def _signals_to_flag():
+    """SIGINT and SIGTERM only append to the yielded list while the block runs (no
+    exception inside a callback: the loops look at the list); restored afterwards.
+    Outside the main thread, signals are left alone."""
+    caught: list[int] = []
+    old = {}
+    try:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            old[sig] = signal.signal(sig, lambda signum, frame: caught.append(signum))
+    except ValueError:  # not the main thread
+        pass
+    try:
+        yield caught
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
 
 
 @dataclass
 class RunResult:
     """A finished run: the simulator's ``times (T,)`` s and ``poses (T, n, 3)`` at every
     integration step, the published odometry ``odom_times (K,)``, ``odom_poses (K, n, 3)``
-    (what is scored and recorded), per-robot dropped commands."""
+    (what is scored and recorded), per-robot commands dropped (non-finite) and clamped
+    (beyond the robots' limits) by the simulator, and per-robot odometry messages dropped
+    by the agents (``None`` for an agent whose count is unknown: its process was killed)."""
 
     times: np.ndarray
     poses: np.ndarray
@@ -55,6 +102,8 @@ class RunResult:
     wall_time: float
     odom_times: np.ndarray = None
     odom_poses: np.ndarray = None
+    clamped: np.ndarray = None
+    agent_dropped: list = None
 
     def control_points(self, d: float) -> np.ndarray:
         return control_point(self.poses, d)
@@ -68,7 +117,7 @@ class RunOptions:
     (default: the scenario's ``domain_id``, ``ROS_DOMAIN_ID``, 0); ``executor``: events or
     single; ``progress(done, total, text)``; ``timeout``: wall seconds before the run is
     declared stuck; ``log_level``: the nodes' (debug, info, warn, error); ``bag``: record
-    the run to this MCAP file."""
+    the run to this MCAP file; ``start_progress(done, total, text)``: the nodes coming up."""
 
     mode: str | None = None
     domain: int | None = None
@@ -77,6 +126,7 @@ class RunOptions:
     timeout: float | None = None
     log_level: str = "warn"
     bag: str | None = None
+    start_progress: Callable | None = None
 
 
 @dataclass
@@ -123,21 +173,59 @@ def plan_nodes(scenario: Scenario, mode: str, bag: str | None = None, simulator:
     return nodes
 
 
-def resolve_domain(scenario: Scenario, domain: int | None) -> int:
+def check_domain(domain: int, where: str = "--domain") -> int:
+    """A ROS domain id, 0 to 232 (what Fast DDS maps to ports); else refused, naming
+    ``where`` (the option or variable it came from)."""
+    if isinstance(domain, bool) or not isinstance(domain, int) or not 0 <= domain <= 232:
+        raise ScenarioError(where, f"must be a ROS domain id from 0 to 232 (got {domain})")
+    return domain
+
+
+def resolve_domain(scenario: Scenario | None, domain: int | None) -> int:
     """The option, else the scenario's ``domain_id``, else ``ROS_DOMAIN_ID``, else 0."""
     if domain is not None:
-        if not 0 <= domain <= 232:
-            raise ScenarioError("--domain", f"must be a ROS domain id from 0 to 232 (got {domain})")
-        return domain
-    if scenario.shared["domain_id"] >= 0:
+        return check_domain(domain)
+    if scenario is not None and scenario.shared["domain_id"] >= 0:
         return scenario.shared["domain_id"]
     return env_domain()
 
 
 def env_domain() -> int:
-    """``ROS_DOMAIN_ID`` when it is a number, else 0."""
-    env = os.environ.get("ROS_DOMAIN_ID", "")
-    return int(env) if env.isdigit() else 0
+    """``ROS_DOMAIN_ID`` (0 to 232), else 0 when unset or empty; anything else is refused."""
+    env = os.environ.get("ROS_DOMAIN_ID", "").strip()
+    if not env:
+        return 0
+    try:
+        value = int(env)
+    except ValueError:
+        raise ScenarioError("ROS_DOMAIN_ID", f"must be a ROS domain id from 0 to 232 (got {env!r})") from None
+    return check_domain(value, "ROS_DOMAIN_ID")
+
+
+def preflight(scenario: Scenario, processes: bool, bag: str | None = None, mode: str | None = None) -> None:
+    """Refuse, before any node starts, what would fail later (:class:`ScenarioError`, one
+    line): more robots than the layout handles, the simulator's logs beyond the memory
+    available, a trajectory file or bag that cannot be written."""
+    layout = "processes" if processes else "in_process"
+    n, limit = len(scenario.names), MAX_ROBOTS[layout]
+    if n > limit:
+        where = "with --processes" if processes else "in one process"
+        raise ScenarioError("robots", f"{n} robots is more than run handles {where} ({limit}, measured by "
+                            "benchmarks/bench_scale.py); use formation-ros simulate for large fleets (no DDS)")
+    steps, sub = scenario.control_steps, scenario.substeps
+    samples = steps * sub + 1 if (mode or scenario.mode) == "lockstep" else \
+        int(scenario.duration * scenario.simulation_rate) + 1
+    check_fits(log_bytes(n, samples, steps + 1), "duration",
+               f"run: the simulator's logs of {n} robots for {scenario.duration:g} s at "
+               f"{scenario.simulation_rate:g} Hz")
+    if scenario.simulator["trajectory_file"]:
+        problem = path_problem(scenario.simulator["trajectory_file"])
+        if problem:
+            raise ScenarioError("simulator.trajectory_file", problem)
+    if bag is not None:
+        problem = path_problem(bag)
+        if problem:
+            raise ScenarioError("--bag", problem)
 
 
 def _deadline(scenario: Scenario, mode: str) -> float:
@@ -167,10 +255,12 @@ def run_in_process(scenario: Scenario, options: RunOptions | None = None,
     """Run ``scenario`` with all nodes in this process.  ``on_nodes(sim, agents, context,
     executor)`` is called once the nodes exist (tests hook in there).  With
     ``options.bag``, the run starts once the recorder is ready, and ends once it has every
-    odometry message and command that was sent."""
+    odometry message and command that was sent.  SIGINT/SIGTERM (main thread) raise
+    :class:`Interrupted` from the loop, never inside a callback."""
     import rclpy
     from rclpy.context import Context
     from rclpy.logging import LoggingSeverity, set_logger_level
+    from rclpy.signals import SignalHandlerOptions
 
     from .nodes.agent import AgentNode
     from .nodes.process import make_executor, spin_until
@@ -180,60 +270,73 @@ def run_in_process(scenario: Scenario, options: RunOptions | None = None,
     opts = options or RunOptions()
     mode = opts.mode or scenario.mode
     classes = {"agent": AgentNode, "simulator": SimulatorNode, "recorder": RecorderNode}
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=resolve_domain(scenario, opts.domain), args=[])
+    domain = resolve_domain(scenario, opts.domain)
     nodes = []
     t0 = time.monotonic()
-    try:
-        level = getattr(LoggingSeverity, opts.log_level.upper())
-        sim, agents, recorder = None, [], None
-        for spec in plan_nodes(scenario, mode, opts.bag):
-            values = {**_file_values(scenario, spec.executable), **spec.parameters}
-            kwargs = {}
-            if spec.executable == "recorder":
-                values = {**scenario.recorder, "robots": list(scenario.names),
-                          "cmd_vel_type": scenario.shared["cmd_vel_type"], **spec.parameters}
-                values.pop("scenario_file", None)
-                kwargs = dict(scenario_text=scenario.text, scenario_path=scenario.path)
-            set_logger_level(f"{spec.namespace.strip('/')}.agent" if spec.namespace else spec.executable, level)
-            node = classes[spec.executable](context=ctx, namespace=spec.namespace or None,
-                                            parameter_overrides=to_parameters(values), **kwargs)
-            nodes.append(node)
-            if spec.executable == "agent":
-                agents.append(node)
-            elif spec.executable == "simulator":
-                sim = node
-            else:
-                recorder = node
-        ex = make_executor(opts.executor, ctx)
-        for node in nodes:
-            ex.add_node(node)
-        if on_nodes is not None:
-            on_nodes(sim, agents, ctx, ex)
-        deadline = time.monotonic() + (opts.timeout or _deadline(scenario, mode))
+    with _signals_to_flag() as caught:
+        ctx = Context()
+        rclpy.init(context=ctx, domain_id=domain, args=[], signal_handler_options=SignalHandlerOptions.NO)
+        try:
+            level = getattr(LoggingSeverity, opts.log_level.upper())
+            sim, agents, recorder = None, [], None
+            specs = plan_nodes(scenario, mode, opts.bag)
+            for k, spec in enumerate(specs):
+                if caught:
+                    raise Interrupted(caught[0])
+                values = {**_file_values(scenario, spec.executable), **spec.parameters}
+                kwargs = {}
+                if spec.executable == "recorder":
+                    values = {**scenario.recorder, "robots": list(scenario.names),
+                              "cmd_vel_type": scenario.shared["cmd_vel_type"], **spec.parameters}
+                    values.pop("scenario_file", None)
+                    kwargs = dict(scenario_text=scenario.text, scenario_path=scenario.path)
+                set_logger_level(f"{spec.namespace.strip('/')}.agent" if spec.namespace else spec.executable,
+                                 level)
+                node = classes[spec.executable](context=ctx, namespace=spec.namespace or None,
+                                                parameter_overrides=to_parameters(values), **kwargs)
+                nodes.append(node)
+                if spec.executable == "agent":
+                    agents.append(node)
+                elif spec.executable == "simulator":
+                    sim = node
+                else:
+                    recorder = node
+                if opts.start_progress is not None:
+                    opts.start_progress(k + 1, len(specs), f"{k + 1}/{len(specs)} nodes")
+            ex = make_executor(opts.executor, ctx)
+            for node in nodes:
+                ex.add_node(node)
+            if on_nodes is not None:
+                on_nodes(sim, agents, ctx, ex)
+            deadline = time.monotonic() + (opts.timeout or _deadline(scenario, mode))
 
-        def finished():
-            if opts.progress is not None:
-                opts.progress(sim.t, scenario.duration, f"t = {sim.t:6.2f} s")
-            return sim.done
+            def finished():
+                if opts.progress is not None:
+                    opts.progress(sim.t, scenario.duration, f"t = {sim.t:6.2f} s")
+                return sim.done or bool(caught)
 
-        while ctx.ok() and not sim.done:
-            if time.monotonic() > deadline:
-                raise RunError(f"the run did not finish within {deadline - t0:.0f} s "
-                               f"(simulated {sim.t:.2f} of {scenario.duration:g} s)")
-            spin_until(ex, finished, ctx, timeout=0.2)
-        if not sim.done:
-            raise KeyboardInterrupt
-        if recorder is not None:
-            _drain(ex, ctx, recorder, sim, agents)
-        times, poses = sim.trajectory()
-        odom_times, odom_poses = sim.odometry()
-        return RunResult(times, poses, tuple(scenario.names), mode, sim.dropped.copy(),
-                         time.monotonic() - t0, odom_times, odom_poses)
-    finally:
-        for node in nodes:
-            node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
+            while ctx.ok() and not sim.done and not caught:
+                if time.monotonic() > deadline:
+                    raise RunError(f"the run did not finish within {deadline - t0:.0f} s "
+                                   f"(simulated {sim.t:.2f} of {scenario.duration:g} s)")
+                spin_until(ex, finished, ctx, timeout=0.2)
+            if caught:
+                raise Interrupted(caught[0])
+            if not sim.done:
+                raise Interrupted(signal.SIGINT)
+            if sim.trajectory_error:
+                raise RunError(sim.trajectory_error)
+            if recorder is not None:
+                _drain(ex, ctx, recorder, sim, agents)
+            times, poses = sim.trajectory()
+            odom_times, odom_poses = sim.odometry()
+            return RunResult(times, poses, tuple(scenario.names), mode, sim.dropped.copy(),
+                             time.monotonic() - t0, odom_times, odom_poses, sim.clamped.copy(),
+                             [a.dropped for a in agents])
+        finally:
+            for node in nodes:
+                node.destroy_node()
+            rclpy.try_shutdown(context=ctx)
 
 
 def _drain(ex, ctx, recorder, sim, agents, timeout: float = 5.0) -> None:
@@ -281,15 +384,36 @@ def _ros_value(v: Any) -> str:
     return str(v)
 
 
-def command_line(spec: NodeSpec, scenario: Scenario, log_level: str = "warn") -> list[str]:
+def node_name(spec: NodeSpec) -> str:
+    """The fully qualified name of ``spec``'s node (``/robot_0/agent``, ``/simulator``)."""
+    return f"{spec.namespace.rstrip('/')}/{spec.executable}" if spec.namespace else f"/{spec.executable}"
+
+
+def write_overrides(specs: list[NodeSpec], path: Path) -> Path:
+    """The run's own values as a parameters file, one section per node by its fully
+    qualified name, passed after the scenario file: ROS 2 takes, for each node, the
+    entries of its files in the order they first appear, so a section of the scenario
+    (``simulator: trajectory_file: ...``) would otherwise beat a ``-p``."""
+    import yaml
+
+    doc = {node_name(spec): {"ros__parameters": dict(spec.parameters)} for spec in specs if spec.parameters}
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return path
+
+
+def command_line(spec: NodeSpec, scenario: Scenario, log_level: str = "warn",
+                 overrides: Path | None = None) -> list[str]:
     """The command line that starts ``spec`` with the scenario file (what ``ros2 run``
-    would run)."""
+    would run), then ``overrides`` (:func:`write_overrides`) or, without it, ``-p`` rules."""
     cmd = executable(spec.executable) + ["--ros-args", "--log-level", log_level,
                                          "--params-file", str(Path(scenario.path).resolve())]
     if spec.namespace:
         cmd += ["-r", f"__ns:={spec.namespace}"]
-    for k, v in spec.parameters.items():
-        cmd += ["-p", f"{k}:={_ros_value(v)}"]
+    if overrides is not None:
+        cmd += ["--params-file", str(overrides)]
+    else:
+        for k, v in spec.parameters.items():
+            cmd += ["-p", f"{k}:={_ros_value(v)}"]
     return cmd
 
 
@@ -324,8 +448,8 @@ def _stop(procs: list[subprocess.Popen], grace: float = 20.0) -> list[int]:
 
 
 class _ClockWatch:
-    """Simulated time for the progress display of a lock-step run in other processes: a
-    small node of this process on /clock."""
+    """The progress display of a run in other processes: a small node of this process
+    that counts the run's nodes on the ROS graph and follows ``/clock`` (lock-step)."""
 
     def __init__(self, domain: int):
         import rclpy
@@ -353,6 +477,11 @@ class _ClockWatch:
         while time.monotonic() < end and self.ctx.ok():
             self.ex.spin_once(timeout_sec=max(0.0, end - time.monotonic()))
 
+    def nodes_up(self, names) -> int:
+        """How many of the nodes ``names`` (fully qualified) are on the ROS graph."""
+        seen = {f"{ns.rstrip('/')}/{n}" for n, ns in self.node.get_node_names_and_namespaces()}
+        return len(seen & set(names))
+
     def close(self) -> None:
         import rclpy
 
@@ -363,18 +492,26 @@ class _ClockWatch:
 def run_processes(scenario: Scenario, options: RunOptions | None = None, log=None,
                   on_start: Callable[[list[int]], None] | None = None) -> RunResult:
     """Run ``scenario`` with every node as its own OS process (needs ``scenario.path``).
+    The agents (and the recorder) start first, the simulator once they are all on the
+    ROS graph (or after 30 s + 1 s per node: then its start gate names the missing).
     ``on_start(pids)`` gets the node processes' pids once they are all started; ``log``
-    is a file for the nodes' output (default: their stderr is this process's)."""
+    is a file for the nodes' output (default: their stderr is this process's).  A node
+    process that refuses its parameters (exit code 2) makes a :class:`RunError` with
+    code 2, as the same refusal does in one process."""
     if not scenario.path:
         raise ScenarioError("scenario", "--processes needs the scenario as a file")
     opts = options or RunOptions()
     mode = opts.mode or scenario.mode
     progress = opts.progress
+    domain = resolve_domain(scenario, opts.domain)
     tmp = Path(tempfile.mkdtemp(prefix="formation_ros_run_"))
     traj = tmp / "trajectory.npz"
+    stats = tmp / "stats"
+    stats.mkdir()
     env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(resolve_domain(scenario, opts.domain))
+    env["ROS_DOMAIN_ID"] = str(domain)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env["FORMATION_ROS_STATS"] = str(stats)
     if opts.executor:
         env["FORMATION_ROS_EXECUTOR"] = opts.executor
     # the nodes' log lines (stderr) go to this process's stderr; their stdout is not ours
@@ -383,67 +520,122 @@ def run_processes(scenario: Scenario, options: RunOptions | None = None, log=Non
     for spec in specs:
         if spec.executable == "simulator":
             spec.parameters["trajectory_file"] = str(traj)
+    overrides = write_overrides(specs, tmp / "run.yaml")
     t0 = time.monotonic()
-    old_term = signal.getsignal(signal.SIGTERM)
-
-    def on_term(signum, frame):
-        raise KeyboardInterrupt
-
-    try:
-        signal.signal(signal.SIGTERM, on_term)
-    except ValueError:  # not the main thread
-        old_term = None
     started: list[tuple[NodeSpec, subprocess.Popen]] = []
     watch = None
-    try:
-        if progress is not None and mode == "lockstep":
-            watch = _ClockWatch(int(env["ROS_DOMAIN_ID"]))
-        for spec in specs:
-            started.append((spec, subprocess.Popen(command_line(spec, scenario, opts.log_level), env=env,
-                                                   stdout=out, stderr=err, stdin=subprocess.DEVNULL,
-                                                   start_new_session=True)))
-        sim = next(p for s, p in started if s.executable == "simulator")
-        agents = [(s, p) for s, p in started if s.executable == "agent"]
-        recorder = next((p for s, p in started if s.executable == "recorder"), None)
-        if on_start is not None:
-            on_start([sim.pid] + [p.pid for _, p in agents] + ([recorder.pid] if recorder else []))
-        deadline = t0 + (opts.timeout or _deadline(scenario, mode))
-        agents_stopping = False
-        while sim.poll() is None:
-            if traj.is_file() and not agents_stopping:  # the run is over: stop the agents at
-                agents_stopping = True  # once, before their odometry goes stale
-                for _, p in agents:
-                    _signal_group(p, signal.SIGTERM)
-            if time.monotonic() > deadline:
-                raise RunError(f"the simulator process did not finish within {deadline - t0:.0f} s")
-            for spec, p in agents:
-                if p.poll() is not None and not agents_stopping:
-                    raise RunError(f"the agent process of {spec.label} exited early (code {p.returncode})")
-            if recorder is not None and recorder.poll() is not None:
-                raise RunError(f"the recorder process exited early (code {recorder.returncode})")
-            if progress is not None and mode == "realtime":
-                progress(time.monotonic() - t0, scenario.duration, f"{time.monotonic() - t0:5.1f} s wall")
-            if watch is not None:
+    with _signals_to_flag() as caught:
+        try:
+            watch = _ClockWatch(domain)
+
+            def start(spec):
+                started.append((spec, subprocess.Popen(command_line(spec, scenario, opts.log_level, overrides),
+                                                       env=env, stdout=out, stderr=err, stdin=subprocess.DEVNULL,
+                                                       start_new_session=True)))
+
+            # the agents (and recorder) first, the simulator once they are on the graph: its
+            # start gate waits step_timeout for them, and many processes starting at once
+            # on a few cores take longer than that
+            others = [spec for spec in specs if spec.executable != "simulator"]
+            for spec in others:
+                if caught:
+                    raise Interrupted(caught[0])
+                start(spec)
+            names = [node_name(spec) for spec in others]
+            start_by = time.monotonic() + 30.0 + 1.0 * len(others)
+            up = 0
+            while up < len(names) and time.monotonic() < start_by:
+                if caught:
+                    raise Interrupted(caught[0])
+                for spec, p in started:
+                    if p.poll() is not None:
+                        what = f"the agent process of {spec.label}" if spec.executable == "agent" else \
+                            f"the {spec.executable} process"
+                        raise RunError(f"{what} exited early (code {p.returncode})", 2 if p.returncode == 2 else 1)
                 watch.spin(0.1)
-                progress(watch.t, scenario.duration, f"t = {watch.t:6.2f} s")
-            else:
-                time.sleep(0.1)
-        if sim.returncode != 0 or not traj.is_file():
-            raise RunError(f"the simulator process failed (exit code {sim.returncode})")
-        if progress is not None:
-            progress(1, 1)
-        data = np.load(traj)
-        return RunResult(data["times"], data["poses"], tuple(scenario.names), mode, data["dropped"],
-                         time.monotonic() - t0, data["odom_times"], data["odom_poses"])
-    finally:
-        if watch is not None:
-            watch.close()
-        nodes = [p for s, p in started if s.executable != "recorder"]
-        killed = _stop(nodes)
-        killed += _stop([p for s, p in started if s.executable == "recorder"])  # last: it gets every message
-        if old_term is not None:
-            signal.signal(signal.SIGTERM, old_term)
-        shutil.rmtree(tmp, ignore_errors=True)
-        if killed:
-            print(f"formation-ros: killed {len(killed)} node process(es) that did not stop on SIGINT",
-                  file=sys.stderr)
+                up = watch.nodes_up(names)
+                if opts.start_progress is not None:
+                    opts.start_progress(up, len(specs), f"{up}/{len(specs)} nodes up")
+            start(next(spec for spec in specs if spec.executable == "simulator"))
+            sim = next(p for s, p in started if s.executable == "simulator")
+            agents = [(s, p) for s, p in started if s.executable == "agent"]
+            recorder = next((p for s, p in started if s.executable == "recorder"), None)
+            if on_start is not None:
+                on_start([sim.pid] + [p.pid for _, p in agents] + ([recorder.pid] if recorder else []))
+            deadline = t0 + (opts.timeout or _deadline(scenario, mode))
+            agents_stopping = False
+            names = [node_name(spec) for spec in specs]
+            while sim.poll() is None:
+                if caught:
+                    raise Interrupted(caught[0])
+                if traj.is_file() and not agents_stopping:  # the run is over: stop the agents at
+                    agents_stopping = True  # once, before their odometry goes stale
+                    for _, p in agents:
+                        _signal_group(p, signal.SIGTERM)
+                if time.monotonic() > deadline:
+                    raise RunError(f"the simulator process did not finish within {deadline - t0:.0f} s")
+                for spec, p in agents:
+                    if p.poll() is not None and not agents_stopping:
+                        raise RunError(f"the agent process of {spec.label} exited early (code {p.returncode})",
+                                       2 if p.returncode == 2 else 1)
+                if recorder is not None and recorder.poll() is not None:
+                    raise RunError(f"the recorder process exited early (code {recorder.returncode})",
+                                   2 if recorder.returncode == 2 else 1)
+                watch.spin(0.1)
+                if up < len(names) and opts.start_progress is not None:
+                    up = max(up, watch.nodes_up(names))
+                    opts.start_progress(up, len(names), f"{up}/{len(names)} nodes up")
+                if progress is not None:
+                    if mode == "realtime":
+                        progress(time.monotonic() - t0, scenario.duration, f"{time.monotonic() - t0:5.1f} s wall")
+                    else:
+                        progress(watch.t, scenario.duration, f"t = {watch.t:6.2f} s")
+            if caught:
+                raise Interrupted(caught[0])
+            if sim.returncode == 2:
+                raise RunError("the simulator process refused its parameters (exit code 2)", 2)
+            if sim.returncode != 0 or not traj.is_file():
+                raise RunError(f"the simulator process failed (exit code {sim.returncode})")
+            if progress is not None:
+                progress(1, 1)
+            data = np.load(traj)
+            own = scenario.simulator["trajectory_file"]
+            if own:  # the scenario asked for the trajectory file too: as in one process
+                try:
+                    shutil.copyfile(traj, own)
+                except OSError as err_:
+                    raise RunError(f"simulator.trajectory_file: cannot write {own} ({err_.strerror or err_})")
+            result = RunResult(data["times"], data["poses"], tuple(scenario.names), mode, data["dropped"],
+                               time.monotonic() - t0, data["odom_times"], data["odom_poses"], data["clamped"])
+            _stop_all(started)  # the agents write their counters as they exit
+            result.agent_dropped = _agent_counters(specs, stats)
+            return result
+        finally:
+            if watch is not None:
+                watch.close()
+            _stop_all(started)
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _stop_all(started) -> None:
+    """Stop every node process still running, the recorder last (it gets every message)."""
+    killed = _stop([p for s, p in started if s.executable != "recorder"])
+    killed += _stop([p for s, p in started if s.executable == "recorder"])
+    if killed:
+        print(f"formation-ros: killed {len(killed)} node process(es) that did not stop on SIGTERM",
+              file=sys.stderr)
+
+
+def _agent_counters(specs, folder: Path) -> list:
+    """Each agent's odometry drops from its ``counters()`` file (written at exit, see
+    :func:`formation_ros.nodes.process.run_node`); ``None`` where there is none."""
+    dropped = []
+    for spec in specs:
+        if spec.executable != "agent":
+            continue
+        f = folder / (node_name(spec).strip("/").replace("/", ".") + ".json")
+        try:
+            dropped.append(int(json.loads(f.read_text())["dropped"]))
+        except (OSError, ValueError, KeyError, TypeError):
+            dropped.append(None)
+    return dropped

@@ -165,3 +165,101 @@ def test_control_one_equals_vectorised_control(saturate):
         np.testing.assert_allclose(one[:, 0], v, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(one[:, 1], w, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(one[:, 2:], q, rtol=0, atol=1e-12)
+
+
+# -- any finite input (issue 11) ---------------------------------------------------------------
+
+def exact_law(x, y, th, sign, p):
+    """The law (eqs. 13, 12, 26, 29, 27, both saturations, 2) in 60-digit decimal
+    arithmetic, which neither overflows nor underflows here: the reference.  The control
+    point (eq. 3) is the float one: a pose at 1e308 m has no finer resolution to give."""
+    import math
+    from decimal import Decimal as D, localcontext
+
+    with localcontext() as ctx:
+        ctx.prec = 60
+        c, s = D(math.cos(th)), D(math.sin(th))
+        d = D(p.control_point_offset)
+        qx, qy = D(x + p.control_point_offset * math.cos(th)), D(y + p.control_point_offset * math.sin(th))
+        dx, dy = qx - D(float(p.target[0])), qy - D(float(p.target[1]))
+        l = D(p.circle_radius)
+        e = dx * dx + dy * dy - l * l
+        ux, uy = -D(p.k_a) * e * dx, -D(p.k_a) * e * dy
+        if len(p.obstacle_radii):
+            acc = D(0)
+            for (ox, oy), r, sj in zip(p.obstacle_centers.tolist(), p.obstacle_radii.tolist(), sign):
+                dist = ((qx - D(ox)) ** 2 + (qy - D(oy)) ** 2).sqrt()
+                acc += D(sj) / max(abs(dist - D(r)), D(p.distance_epsilon))
+            nu = D(p.k_nu) * e * acc
+            ux, uy = ux - nu * dy, uy + nu * dx
+        norm = (ux * ux + uy * uy).sqrt()
+        if norm > D(p.u_max):
+            ux, uy = ux * D(p.u_max) / norm, uy * D(p.u_max) / norm
+        v, w = c * ux + s * uy, (c * uy - s * ux) / d
+        f = D(1)
+        if v:
+            f = min(f, D(p.v_max) / abs(v))
+        if w:
+            f = min(f, D(p.w_max) / abs(w))
+        return float(f * v), float(f * w)
+
+
+BASE = dict(target=[0.0, 0.0], circle_radius=0.1, obstacle_centers=[[1.2, 0.0]], obstacle_radii=[0.2],
+            k_a=1.0, k_nu=1.0, control_point_offset=0.1, u_max=1.0, v_max=1.0, w_max=5.0)
+EXTREMES = [dict(target=[1e200, 0.0]), dict(target=[1e200, -3e199]), dict(target=[-1e308, 1e308]),
+            dict(k_a=1e300), dict(k_a=1.7e308), dict(k_nu=1e308), dict(distance_epsilon=1e-300, k_nu=1e10),
+            dict(u_max=1e300, v_max=1e300, w_max=1e300, k_a=1e200), dict(control_point_offset=1e-300),
+            dict(k_a=1e-300, target=[1e200, 1e200], u_max=1e300, v_max=1e300, w_max=1e300)]
+POSES = [(3.0, 0.5, np.pi), (1.0, 0.01, 0.3), (1e300, -1e300, 1.0), (1.5, 0.0, 2.0), (-1e308, 1e308, -2.0)]
+
+
+@pytest.mark.parametrize("extreme", EXTREMES, ids=[",".join(e) for e in EXTREMES])
+def test_the_law_is_right_for_any_finite_input(extreme):
+    """Where the plain formulas overflow (e = inf, a gain times e = inf, a norm = inf),
+    both paths give the exact law's command (to 1e-12), finite and within the limits."""
+    import warnings
+
+    p = LawParams(**{**BASE, **extreme})
+    for pose in POSES:
+        sign = law.side_sign(law.control_point(np.array([pose]), p.control_point_offset), p.target,
+                             p.obstacle_centers)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # no numpy overflow warning reaches the user either
+            one = law.control_one(*pose, sign[0].tolist(), p)[:2]
+            vec = law.control(np.array([pose]), sign, p)
+        ref = exact_law(*pose, sign[0].tolist(), p)
+        for got in (one, (vec[0][0], vec[1][0])):
+            assert all(np.isfinite(got)) and abs(got[0]) <= p.v_max * (1 + 1e-12) and abs(got[1]) <= p.w_max * (1 + 1e-12)
+            for g, r in zip(got, ref):
+                assert abs(g - r) <= 1e-12 * abs(r) + 1e-290, (pose, got, ref)
+
+
+def test_the_scaled_path_is_the_plain_one_on_ordinary_input():
+    from formation_ros.core.law.scaled import control_scaled
+
+    for _ in range(400):
+        p = random_params(True, m=2)
+        pose = random_poses(1)[0]
+        sign = law.side_sign(law.control_point(pose[None], p.control_point_offset), p.target, p.obstacle_centers)[0]
+        plain = law.control_one(*pose, sign.tolist(), p)[:2]
+        scaled = control_scaled(*pose, sign.tolist(), p)
+        np.testing.assert_allclose(scaled, plain, rtol=1e-11, atol=1e-13)
+
+
+def test_saturation_of_a_huge_finite_u_keeps_its_direction():
+    """``sqrt(ux^2 + uy^2)`` overflowed at 1.3e154 and saturated u to 0: the robots never moved."""
+    import warnings
+
+    u = np.array([[1e200, -1e200], [1.5e308, 1.5e308], [-3e307, 0.0], [0.3, 0.4]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        out = law.saturate_planar(u, 2.0)
+    assert np.allclose(np.hypot(out[:, 0], out[:, 1]), [2.0, 2.0, 2.0, 0.5])
+    np.testing.assert_allclose(out[:3] / np.abs(out[:3]).max(axis=1, keepdims=True),
+                               u[:3] / np.abs(u[:3]).max(axis=1, keepdims=True))
+
+
+def test_side_sign_survives_overflowing_coordinates():
+    q0 = np.array([[1e308, 1e308], [1e308, -1e308]])
+    s = law.side_sign(q0, np.array([-1e308, 0.0]), np.array([[1e308, 0.0]]))
+    assert s[:, 0].tolist() == [1.0, -1.0]

@@ -62,7 +62,7 @@ def test_cli_processes_stop_on_signal_with_no_process_left(paper_path, domain_id
                             "--processes", "--mode", mode],  # with the progress display
                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + 90  # the simulator starts once the six agents are on the graph
         kids = []
         while len(kids) < 7:
             assert cli.poll() is None, cli.communicate()
@@ -191,3 +191,161 @@ def test_node_executables_refuse_bad_parameters_files_in_one_line(tmp_path, exe,
                            capture_output=True, text=True, timeout=60)
         assert r.returncode == 2 and "Traceback" not in r.stderr
         assert "simulator: error: duration: has the wrong type" in r.stderr
+
+
+# -- hostile input and signals (issue 11) -----------------------------------------------------
+
+def many_robots(tmp_path, n, duration=1.0, mode="lockstep"):
+    """A scenario file of ``n`` robots on a 3 m circle."""
+    import math
+
+    import yaml
+
+    names = [f"r{i}" for i in range(n)]
+    doc = {"/**": {"ros__parameters": {
+        "target": [0.0, 0.0], "circle_radius": 0.5, "obstacles": {"x": [1.3], "y": [0.0], "radius": [0.3]},
+        "k_a": 20.0, "k_nu": 5.0, "control_point_offset": 0.05, "u_max": 1.0, "v_max": 1.0, "w_max": 20.0,
+        "duration": duration, "robots": names, "mode": mode}},
+        "simulator": {"ros__parameters": {"initial_poses": {
+            r: [3 * math.cos(2 * math.pi * i / n + 0.1), 3 * math.sin(2 * math.pi * i / n + 0.1),
+                2 * math.pi * i / n + 0.1 + math.pi] for i, r in enumerate(names)}}}}
+    path = tmp_path / f"n{n}.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
+def clean_stderr(err):
+    for bad in ("Traceback", "[FATAL]", "RCLError", "context is invalid", "Exception ignored", "Broken pipe"):
+        assert bad not in err, err
+
+
+def cli_proc(*args, domain_id, **kw):
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+    return subprocess.Popen([sys.executable, "-m", "formation_ros.cli", *map(str, args)], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+
+
+@pytest.mark.parametrize("sig,mode", [(signal.SIGTERM, "realtime"), (signal.SIGINT, "realtime"),
+                                      (signal.SIGTERM, "lockstep")])
+def test_in_process_run_ends_on_signal_with_a_word_and_no_callback_dump(paper_path, domain_id, sig, mode):
+    cli = cli_proc("run", paper_path, "--mode", mode, "--duration", "60.0" if mode == "realtime" else "2000.0",
+                   domain_id=domain_id)
+    try:
+        deadline = time.monotonic() + 60
+        line = ""
+        while "starting nodes: 100%" not in line:  # the nodes exist, the loop runs
+            assert time.monotonic() < deadline and cli.poll() is None, cli.communicate()
+            line = cli.stderr.readline()
+        time.sleep(0.5)  # callbacks are running
+        cli.send_signal(sig)
+        out, err = cli.communicate(timeout=30)
+    finally:
+        if cli.poll() is None:
+            cli.kill()
+    assert cli.returncode == 130, err
+    assert f"formation-ros: interrupted ({signal.Signals(sig).name})" in err
+    clean_stderr(err)
+
+
+def test_sigint_while_many_nodes_start_ends_the_run(tmp_path, domain_id):
+    """The count `run` handles in one process takes seconds to start: progress is shown,
+    and Ctrl-C ends it there, not once every node exists."""
+    from formation_ros.runner import MAX_ROBOTS
+
+    path = many_robots(tmp_path, MAX_ROBOTS["in_process"])
+    cli = cli_proc("run", path, domain_id=domain_id)
+    try:
+        deadline = time.monotonic() + 60
+        line = ""
+        while not line.startswith("starting nodes: 25%"):
+            assert time.monotonic() < deadline and cli.poll() is None, cli.communicate()
+            line = cli.stderr.readline()
+        t0 = time.monotonic()
+        cli.send_signal(signal.SIGINT)
+        out, err = cli.communicate(timeout=30)
+    finally:
+        if cli.poll() is None:
+            cli.kill()
+    assert cli.returncode == 130 and "interrupted (SIGINT)" in err, err
+    assert "starting nodes: 100%" not in err and time.monotonic() - t0 < 15
+    clean_stderr(err)
+
+
+def test_closed_stdout_ends_quietly_with_141(paper_path, domain_id):
+    """`formation-ros run ... | head`: the reader is gone before the table is written."""
+    cli = cli_proc("run", paper_path, "--duration", "2.0", "--json", "-q", domain_id=domain_id)
+    cli.stdout.close()
+    err = cli.stderr.read()
+    cli.wait(timeout=120)
+    assert cli.returncode == 141, err
+    assert err == "", err
+
+
+def test_killed_recorder_is_one_line_and_no_traceback(paper_path, tmp_path, domain_id, shm_clean):
+    cli = cli_proc("run", paper_path, "--processes", "--mode", "realtime", "--bag", tmp_path / "k.mcap", "-q",
+                   domain_id=domain_id)
+    try:
+        deadline = time.monotonic() + 60
+        rec = []
+        while not rec:
+            assert time.monotonic() < deadline and cli.poll() is None, cli.communicate()
+            time.sleep(0.1)
+            rec = [k for k in children_of(cli.pid)
+                   if "recorder" in open(f"/proc/{k}/cmdline").read().split("\0")[1]]
+        time.sleep(3.0)  # the run is on
+        os.kill(rec[0], signal.SIGKILL)
+        out, err = cli.communicate(timeout=60)
+    finally:
+        if cli.poll() is None:
+            cli.kill()
+    assert cli.returncode == 1, err
+    lines = [x for x in err.splitlines() if x.strip()]
+    assert lines == ["formation-ros: error: the recorder process exited early (code -9)"], err
+    clean_stderr(err)
+
+
+def test_agents_stopped_mid_publish_print_nothing(tmp_path, domain_id, shm_clean):
+    """Real time, one process per node: the agents are stopped while their timers publish
+    (what benchmarks/bench_dds.py does dozens of times): no [FATAL] dump, no traceback."""
+    path = many_robots(tmp_path, 12, duration=3.0, mode="realtime")
+    cli = cli_proc("run", path, "--processes", "-q", domain_id=domain_id)
+    out, err = cli.communicate(timeout=180)
+    assert cli.returncode == 0, err
+    clean_stderr(err)
+
+
+def test_processes_run_values_beat_the_scenarios_own_sections(paper_path, tmp_path, domain_id, shm_clean):
+    """The scenario sets its own trajectory file, wait_for_recorder: false and a recorder
+    output: run --processes --bag still waits for the recorder (every /clock step is in
+    the bag), records to --bag, and writes the scenario's trajectory file as well."""
+    import yaml
+
+    from formation_ros.recording.bag import read_bag
+
+    doc = yaml.safe_load(paper_path.read_text())
+    doc["/**"]["ros__parameters"]["duration"] = 2.0
+    doc["simulator"]["ros__parameters"].update(trajectory_file=str(tmp_path / "own.npz"), wait_for_recorder=False)
+    doc["recorder"] = {"ros__parameters": {"output": str(tmp_path / "theirs.mcap")}}
+    sc = tmp_path / "sc.yaml"
+    sc.write_text(yaml.safe_dump(doc))
+    cli = cli_proc("run", sc, "--processes", "--bag", tmp_path / "ours.mcap", "-q", "--json", domain_id=domain_id)
+    out, err = cli.communicate(timeout=180)
+    assert cli.returncode == 0, err
+    assert not (tmp_path / "theirs.mcap").exists()
+    clocks = [m for m in read_bag(tmp_path / "ours.mcap").messages if m.topic == "/clock"]
+    assert len({m.data for m in clocks}) == 2.0 * 50 + 1  # every step, the first one too
+    own = np.load(tmp_path / "own.npz")
+    assert own["poses"].shape[0] == 2.0 * 200 + 1
+
+
+@pytest.mark.parametrize("args,line", [
+    (["--ros-args", "--bogus"], "agent: error: --ros-args: unknown ROS argument(s): --bogus"),
+    (["--ros-args", "--params-file", "PAPER", "-p", "k_a:=abc"], "agent: error: -p k_a:=abc: must be a number"),
+])
+def test_agent_executable_refuses_bad_ros_args_in_one_line(args, line, paper_path, domain_id):
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+    exe = Path(sys.executable).parent / "agent"
+    r = subprocess.run([str(exe), *[str(paper_path) if a == "PAPER" else a for a in args]], env=env,
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and r.stderr.strip() == line or r.stderr.strip().startswith(line), r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1

@@ -2,6 +2,7 @@
 import math
 
 import numpy as np
+import yaml
 import pytest
 from geometry_msgs.msg import Twist
 from helpers import AGENT_PARAMS, odom_msg, params, realtime_scenario, spin_for, wait_for
@@ -321,3 +322,31 @@ def test_lockstep_with_twist_stamped_and_explicit_qos_matches_headless(paper, do
     res = run_in_process(sc, RunOptions("lockstep", domain=domain_id))
     ref = simulate(sc)
     assert np.max(np.abs(res.poses[..., :2] - ref.poses[..., :2])) < 1e-9
+
+
+def test_lockstep_with_robot_limits_below_the_laws_equals_headless(paper, domain_id):
+    """The simulator clamps to the robots' own limits exactly as the headless run does, and
+    counts the same commands (one per step in lock-step)."""
+    sc = paper.with_values(duration=3.0)
+    doc = yaml.safe_load(sc.text)
+    doc["/**"]["ros__parameters"]["duration"] = 3.0
+    doc["simulator"]["ros__parameters"].update(v_max=0.6, w_max=3.0)
+    from formation_ros.core.scenario import parse_scenario
+
+    sc = parse_scenario(doc, path=sc.path)
+    res = run_in_process(sc, RunOptions("lockstep", domain=domain_id))
+    ref = simulate(sc)
+    assert np.max(np.abs(res.poses[..., :2] - ref.poses[..., :2])) < 1e-9
+    assert res.clamped.tolist() == ref.clamped.tolist() and res.clamped.min() > 0
+
+
+def test_lockstep_with_every_agent_gone_still_ends(ros):
+    """Every agent absent (none answered within step_timeout): no answer can advance a step,
+    so the simulator's watchdog does; the run ends, robots stopped (it used to hang)."""
+    shared = dict(AGENT_PARAMS, robots=["a", "b"], mode="lockstep", duration=0.4, control_rate=50.0)
+    sim = ros.add(SimulatorNode(context=ros.context, parameter_overrides=params(
+        **shared, **{"initial_poses.a": [2.0, 0.5, math.pi], "initial_poses.b": [2.0, -0.5, math.pi]},
+        step_timeout=0.3)))
+    wait_for(ros.executor, lambda: sim.done, timeout=20.0, what="the run to end without any agent")
+    assert sim.driver.step == 20 and sim.driver.book.absent == {0, 1}
+    assert sim.poses.tolist() == [[2.0, 0.5, math.pi], [2.0, -0.5, math.pi]]

@@ -151,3 +151,40 @@ def test_cli_table_prints_claims(paper_path):
     assert r.returncode == 0, r.stderr
     assert r.stdout.count("PASS") == 4 and "FAIL" not in r.stdout
     assert "robot_5" in r.stdout
+
+
+def test_robot_limits_below_the_laws_are_clamped_and_counted(paper):
+    """The simulated robots' own limits (simulator v_max, w_max): the law's commands beyond
+    them are clamped, each on its own, and counted; the law's own limits are not counts."""
+    from formation_ros.core.fleet import Fleet, clamp_to_limits
+
+    assert paper.robot_limits == (paper.law.v_max, paper.law.w_max)
+    assert simulate(paper).clamped.sum() == 0  # the law saturates at the same limits
+    doc = {"/**": {"ros__parameters": {**{k: list(v) if isinstance(v, tuple) else v
+                                          for k, v in paper.shared.items()}}},
+           "simulator": {"ros__parameters": {**{k: list(v) if isinstance(v, tuple) else v
+                                                for k, v in paper.simulator.items()}, "v_max": 0.5, "w_max": 2.0}}}
+    sc = parse_scenario(doc)
+    assert sc.robot_limits == (0.5, 2.0)
+    tr = simulate(sc)
+    assert np.abs(tr.commands[..., 0]).max() == 0.5 and np.abs(tr.commands[..., 1]).max() <= 2.0
+    assert tr.clamped.min() > 0
+    v, w, beyond = clamp_to_limits(np.array([0.5 * (1 + 1e-12), 0.6, -3.0]), np.array([0.0, 0.0, 0.1]), 0.5, 2.0)
+    assert beyond.tolist() == [False, True, True] and v.tolist() == [0.5, 0.5, -0.5]
+    fleet = Fleet(np.zeros((2, 3)), 0.01, 1, v_max=1.0, w_max=1.0)
+    assert fleet.command(1, 1e300, -1e300) and fleet.cmd[1].tolist() == [1.0, -1.0]
+    assert not fleet.command(0, 0.5, 0.5) and fleet.clamped.tolist() == [0, 1]
+
+
+def test_memory_estimate_refuses_what_does_not_fit(paper):
+    from formation_ros.core.schema import ScenarioError
+    from formation_ros.core.simulation import check_simulate_memory, simulate_bytes
+
+    need = simulate_bytes(paper)
+    tr = simulate(paper)
+    actual = tr.poses.nbytes + tr.commands.nbytes + tr.control_points.nbytes
+    assert actual <= need <= 4 * actual  # an estimate on the safe side, not a wild one
+    check_simulate_memory(paper, available=int(2 * need))
+    with pytest.raises(ScenarioError) as info:
+        check_simulate_memory(paper, available=int(need))
+    assert info.value.field == "duration" and "MiB of memory, more than the" in str(info.value)

@@ -37,7 +37,7 @@ __all__ = [
     "LAW_KEYS", "RUN_KEYS", "SHARED_KEYS", "SIMULATOR_KEYS", "NODE_KEYS", "SIMULATOR_NODE_KEYS",
     "RECORDER_KEYS", "POSE_KEY", "AGENT_KEYS", "SIMULATOR_NODE_PARAMS", "TOPIC_KEYS", "AGENT_TOPIC_KEYS",
     "SIMULATOR_TOPIC_KEYS", "CMD_VEL_TYPES", "RELIABILITIES", "POSE_SOURCES", "QOS_TOPICS",
-    "flatten", "check_value", "read_keys", "apply_rules", "validate", "pose_key_of", "law_params_from", "substeps_of", "positive", "nonnegative",
+    "flatten", "check_value", "path_problem", "read_keys", "apply_rules", "validate", "pose_key_of", "law_params_from", "substeps_of", "positive", "nonnegative",
 ]
 
 NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
@@ -351,6 +351,25 @@ def check_value(name: str, key: Key, value: Any) -> Any:
     raise AssertionError(kind)  # pragma: no cover - table is static
 
 
+def path_problem(path: str) -> str | None:
+    """Why a file cannot be written at ``path`` (its directory is missing or not
+    writable, or the path is a directory), or ``None``.  Checked by the nodes and the
+    command line before a run, not by the scenario validator: a scenario read back from a
+    recording made elsewhere stays valid."""
+    import os
+
+    if os.path.isdir(path):
+        return f"{path} is a directory"
+    parent = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(parent):
+        return f"cannot write {path} (directory {parent} does not exist)"
+    if not os.access(parent, os.W_OK | os.X_OK):
+        return f"cannot write {path} (directory {parent} is not writable)"
+    if os.path.exists(path) and not os.access(path, os.W_OK):
+        return f"cannot write {path} (the file is not writable)"
+    return None
+
+
 def pose_key_of(names) -> Callable[[str], Key | None]:
     """``initial_poses.<robot>`` for the robots ``names``."""
     names = set(names or ())
@@ -432,7 +451,7 @@ def substeps_of(simulation_rate: float, control_rate: float, field: str = "simul
 def rule_control_steps(v, where) -> None:
     """A run has at least one control step: ``duration >= 1 / control_rate``."""
     steps = v["duration"] * v["control_rate"]
-    if round(steps) < 1:
+    if steps < 1.0 - 1e-9:
         raise ScenarioError(
             "duration", f"must be at least one control period, 1/control_rate = {1.0 / v['control_rate']:.6g} s "
             f"(got {v['duration']:g} s: {steps:.3g} control steps)")

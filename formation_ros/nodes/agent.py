@@ -45,8 +45,10 @@ from ..core.frames import compose, is_identity
 from ..core.law import control_one, control_point, side_sign
 from ..core.schema import AGENT_KEYS, AGENT_TOPIC_KEYS, ScenarioError, law_from_valid
 from ..core.unicycle import planar_pose, yaw_to_quaternion
+from .graph import PublisherWatch
 from .interfaces import CmdVel, odom_pose, stamp_ns, topic_qos
 from .params import LiveParameters, load_parameters
+from .process import quiet_at_shutdown
 
 __all__ = ["AgentNode", "main", "AGENT_KEYS", "AGENT_TOPIC_KEYS", "world_pose_topic"]
 
@@ -103,6 +105,8 @@ class AgentNode(Node):
                                                      topic_qos(qos, "world_pose", "sub"))
             if self.pose_sub.topic_name == self.pose_pub.topic_name:
                 raise ScenarioError("world_pose_topic", f"{topic!r} is the agent's own pose output")
+        # warns of a second source on the robot's pose and command topics
+        self.publisher_watch = PublisherWatch(self, [self.pose_sub.topic_name, self.cmd_pub.topic_name])
         self.timer = None
         self._start_timer(values["control_rate"])
         self.parameters = LiveParameters(self, AGENT_KEYS, values, self._apply_parameters)
@@ -139,6 +143,7 @@ class AgentNode(Node):
 
     _raw = None  # latest pose as received (odom frame), before odom_origin
 
+    @quiet_at_shutdown
     def _on_odom(self, msg: Odometry) -> None:
         pose = odom_pose(msg)
         if pose is None:
@@ -148,6 +153,7 @@ class AgentNode(Node):
             self.cmd.msg.header.frame_id = msg.child_frame_id
         self._take(pose, msg.header, self.odom_origin)
 
+    @quiet_at_shutdown
     def _on_world_pose(self, msg: PoseStamped) -> None:
         pose = planar_pose(msg.pose)
         if pose is None:
@@ -213,6 +219,7 @@ class AgentNode(Node):
             self.get_logger().info("poses are back: resuming")
 
     # -- commands out --------------------------------------------------------------
+    @quiet_at_shutdown
     def _on_timer(self) -> None:
         if self.pose is None:
             return
@@ -263,6 +270,12 @@ class AgentNode(Node):
         if wait > 0:
             self.cmd_pub.wait_for_all_acked(Duration(seconds=wait))
         return True
+
+    def counters(self) -> dict:
+        """What a run's summary adds up: pose messages dropped (non-finite) and ignored
+        (out of order, stale), commands sent."""
+        return {"dropped": self.dropped, "ignored": self.out_of_order + self.stale,
+                "commands_sent": self.commands_sent}
 
     def destroy_node(self):
         if not self._stopped_on_exit:

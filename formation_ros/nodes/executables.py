@@ -6,6 +6,7 @@ being imported ends the process quietly (exit code 0) instead of with a tracebac
 from __future__ import annotations
 
 import importlib
+import os
 import signal
 import sys
 
@@ -16,8 +17,12 @@ _interrupted = []
 
 
 def _on_signal(signum, frame):
+    # Nothing exists yet to clean up, and an exception raised here may land inside one of
+    # importlib's callbacks, where Python can only print it ("Exception ignored in ...",
+    # with a traceback): leave at once, quietly.
     _interrupted.append(signum)
-    raise KeyboardInterrupt
+    sys.stderr.flush()
+    os._exit(0)
 
 
 def _run(module: str) -> int:

@@ -16,9 +16,10 @@ from rclpy.exceptions import (
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from ..core.schema import POSE_KEY, Key, ScenarioError, validate
+from ..core.schema import POSE_KEY, Key, ScenarioError, check_value, validate
 
-__all__ = ["declare_keys", "read_values", "parameter_value", "load_parameters", "LiveParameters"]
+__all__ = ["declare_keys", "read_values", "parameter_value", "load_parameters", "LiveParameters",
+           "parameter_rules", "check_parameter_rules"]
 
 _TYPES = {
     "float": Parameter.Type.DOUBLE,
@@ -131,3 +132,57 @@ class LiveParameters:
         changed = [p.name for p in params if p.name in self.keys]
         self.values = new
         self._apply(new, changed)
+
+
+_KINDS = {v: k for k, v in _TYPES.items() if k not in ("point", "pose")}
+
+
+def parameter_rules(argv) -> list[tuple[str | None, str, str]]:
+    """The ``-p [node:]name:=value`` rules of the ``--ros-args`` sections of ``argv``, as
+    ``(node or None, name, value text)``."""
+    rules, inside, it = [], False, iter(argv or ())
+    for tok in it:
+        if tok == "--ros-args":
+            inside = True
+        elif tok == "--":
+            inside = False
+        elif inside and tok in ("-p", "--param"):
+            rule = next(it, "")
+            left, sep, value = rule.partition(":=")
+            if not sep:
+                continue  # rcl refuses it at init
+            node, _, name = left.rpartition(":")
+            rules.append((node or None, name, value))
+    return rules
+
+
+def check_parameter_rules(node: Node, argv) -> None:
+    """What rcl does silently, said: a ``-p name:=value`` rule for this node is refused
+    (one line, :class:`ScenarioError`) when the node has no such parameter or when the
+    value has another type than the parameter (rcl then keeps the params file's value
+    without a word); a well-typed rule that a params file section overrides (ROS 2 gives
+    an entry that comes first in the files precedence) is warned about."""
+    from ..core.scenario import yaml_load
+
+    fqn = node.get_fully_qualified_name()
+    for target, name, text in parameter_rules(argv):
+        if target is not None and f"/{target.lstrip('/')}" != fqn:
+            continue  # a rule for another node
+        rule = f"-p {target + ':' if target else ''}{name}:={text}"
+        if not node.has_parameter(name):
+            raise ScenarioError(rule, f"{fqn} has no parameter {name!r}")
+        current = node.get_parameter(name)
+        try:
+            value = yaml_load(text) if text.strip() else ""
+        except ScenarioError:
+            value = text
+        kind = _KINDS.get(current.type_)
+        if kind is not None:
+            try:
+                check_value(name, Key(kind, None, None, "", ""), value)
+            except ScenarioError as err:
+                raise ScenarioError(rule, err.reason) from None
+        if parameter_value(current.value) != value:
+            node.get_logger().warning(
+                f"{rule} is not applied: a params file section for this node sets {name} "
+                f"(ROS 2 precedence); {name} is {current.value!r}")

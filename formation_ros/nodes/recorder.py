@@ -35,6 +35,7 @@ from ..recording.bag import (
 )
 from .interfaces import LATCHED_QOS, READY_TOPIC, formation_topics, message_class
 from .params import load_parameters
+from .process import quiet_at_shutdown
 
 __all__ = ["RecorderNode", "main", "REC_KEYS"]
 
@@ -102,6 +103,7 @@ class RecorderNode(Node):
         self.announced = False
         self._ready_timer = self.create_timer(0.05, self._announce)
 
+    @quiet_at_shutdown
     def _announce(self) -> None:
         """Once every formation topic has a matched publisher, say so on /recorder/ready
         (latched): a simulator with ``wait_for_recorder`` starts then, and loses nothing."""

@@ -79,7 +79,11 @@ class Replayer:
         self.messages.sort(key=lambda m: m.log_time)
         self.publishers = {}
         for topic in sorted({m.topic for m in self.messages}):
-            cls = message_class(bag.channels[topic])
+            try:
+                cls = message_class(bag.channels[topic])
+            except (ValueError, ImportError, AttributeError):
+                raise BagError(f"{topic}: {bag.channels[topic]!r} is not a ROS message type name installed here "
+                               "(expected pkg/msg/Type)") from None
             self.publishers[topic] = node.create_publisher(cls, topic, offered_qos(bag.qos.get(topic, "")))
         self.clock_pub = None
         if clock:
@@ -165,7 +169,10 @@ class ReplayNode(Node):
         except BagError as err:
             raise ScenarioError("bag", str(err)) from None
         self.loop, self.wait = v["loop"], v["wait"]
-        self.replayer = Replayer(self, bag, v["rate"], v["topics"], v["clock"], v["clock_rate"])
+        try:
+            self.replayer = Replayer(self, bag, v["rate"], v["topics"], v["clock"], v["clock_rate"])
+        except BagError as err:
+            raise ScenarioError("bag", f"{v['bag']}: {err}") from None
 
 
 def _play(node: ReplayNode) -> None:

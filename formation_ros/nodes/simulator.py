@@ -17,7 +17,10 @@ this node is the plumbing around it, with one driver per mode:
 
 Both start once every agent is matched (:class:`~formation_ros.core.lockstep.StartGate`).
 A command with a NaN or infinite field is dropped and counted (a warning once per robot,
-the counts at shutdown).  The run ends after ``duration``: the node sets ``done``, writes
+the counts at shutdown); a finite command beyond the robot's own limits (``v_max``,
+``w_max`` of its section, by default the law's) is clamped to them and counted, as a
+robot driver does.  A second publisher on a robot's ``cmd_vel`` or ``odom`` is warned
+about (:class:`~formation_ros.nodes.graph.PublisherWatch`).  The run ends after ``duration``: the node sets ``done``, writes
 ``trajectory_file`` if one is set, and its ``main`` exits.
 
 ``ros2 run formation_ros simulator --ros-args --params-file config/paper.yaml``
@@ -32,14 +35,17 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
-from ..core.fleet import Fleet
+from ..core.fleet import Fleet, log_bytes
 from ..core.lockstep import StartGate, StepBook
-from ..core.schema import SIMULATOR_NODE_PARAMS, substeps_of
+from ..core.memory import check_fits
+from ..core.schema import SIMULATOR_NODE_PARAMS, ScenarioError, path_problem, substeps_of
+from .graph import PublisherWatch
 from .interfaces import (
     CLOCK_QOS, CLOCK_TOPIC, LATCHED_QOS, READY_TOPIC, cmd_topic, cmd_vel_class, odom_topic, seconds_stamp,
     set_planar_pose, stamp_ns, topic_qos, twist_of,
 )
 from .params import load_parameters
+from .process import quiet_at_shutdown
 
 __all__ = ["SimulatorNode", "LockstepDriver", "RealtimeDriver", "main", "SIM_KEYS"]
 
@@ -61,11 +67,20 @@ class SimulatorNode(Node):
         self.duration = v["duration"]
         self.cmd_timeout = v["cmd_timeout"]
         self.trajectory_file = v["trajectory_file"]
+        if self.trajectory_file:
+            problem = path_problem(self.trajectory_file)
+            if problem:
+                raise ScenarioError("trajectory_file", problem)
+        self.trajectory_error = ""  # why the trajectory file could not be written, at the end
         self.min_odom_subscribers = v["min_odom_subscribers"]
         self.recorder_expected = v["wait_for_recorder"] or v["min_odom_subscribers"] > 1
         self.hold = v["wait_for_recorder"]  # until /recorder/ready arrives
         substeps = substeps_of(v["simulation_rate"], v["control_rate"])
-        self.fleet = Fleet([v[f"initial_poses.{r}"] for r in self.names], 1.0 / v["simulation_rate"], substeps)
+        steps = int(round(v["duration"] * v["control_rate"]))
+        check_fits(log_bytes(self.n, steps * substeps + 1, steps + 1), "duration",
+                   f"the simulator's logs of {self.n} robots for {self.duration:g} s at {v['simulation_rate']:g} Hz")
+        self.fleet = Fleet([v[f"initial_poses.{r}"] for r in self.names], 1.0 / v["simulation_rate"], substeps,
+                           v["v_max"], v["w_max"])
         self.dropped = np.zeros(self.n, dtype=int)
         self.odom_sent = [0] * self.n  # odometry messages published per robot
         self.done = False
@@ -89,6 +104,7 @@ class SimulatorNode(Node):
             self.create_subscription(cmd_vel_class(v["cmd_vel_type"]), cmd_topic(r),
                                      lambda m, i=i: self._on_cmd(i, twist_of(m)), cmd_qos)
             for i, r in enumerate(self.names)]
+        self.publisher_watch = PublisherWatch(self, [t for r in self.names for t in (cmd_topic(r), odom_topic(r))])
         if self.mode == "lockstep":
             self.driver = LockstepDriver(self, v)
         else:
@@ -119,6 +135,7 @@ class SimulatorNode(Node):
         return self.gate.started_at
 
     # -- commands ----------------------------------------------------------------------
+    @quiet_at_shutdown
     def _on_cmd(self, i: int, msg) -> None:
         """A command (a geometry_msgs/Twist, or the twist of a TwistStamped) for robot ``i``."""
         lin, ang = msg.linear, msg.angular
@@ -131,7 +148,11 @@ class SimulatorNode(Node):
             return
         if self.done:
             return
-        self.fleet.cmd[i] = (v, w)
+        if self.fleet.command(i, v, w):
+            self._robot_log[i].warning(
+                f"cmd_vel beyond the robot's limits (v = {v:.3g} m/s, w = {w:.3g} rad/s; limits "
+                f"{self.fleet.v_max:g} m/s, {self.fleet.w_max:g} rad/s): clamped (counting further clamps)",
+                once=True)
         self.driver.on_command(i)
 
     # -- start gating ------------------------------------------------------------------
@@ -155,6 +176,7 @@ class SimulatorNode(Node):
             self.get_logger().warning(w)
         if ok:
             self.hold = False
+            self.publisher_watch.check()  # who else is there at the start (and each second on)
         return ok
 
     # -- output ------------------------------------------------------------------------
@@ -188,15 +210,29 @@ class SimulatorNode(Node):
         self.fleet.stop()
         self.done = True
         self.wall_finished = time.monotonic()
+        self.publisher_watch.check()  # a run shorter than the watch's period is looked at too
         times, poses = self.trajectory()
         self.get_logger().info(f"run finished: {self.t:.3f} s simulated, {len(times)} samples")
         if self.trajectory_file:
             odom_times, odom_poses = self.odometry()
-            np.savez(self.trajectory_file, times=times, poses=poses, names=np.array(self.names),
-                     dropped=self.dropped, odom_times=odom_times, odom_poses=odom_poses)
+            try:
+                np.savez(self.trajectory_file, times=times, poses=poses, names=np.array(self.names),
+                         dropped=self.dropped, clamped=self.fleet.clamped, odom_times=odom_times,
+                         odom_poses=odom_poses)
+            except OSError as err:
+                self.trajectory_error = f"trajectory_file: cannot write {self.trajectory_file} ({err.strerror or err})"
+                self.get_logger().error(self.trajectory_error)
+
+    @property
+    def clamped(self) -> np.ndarray:
+        """Commands beyond the robots' limits, clamped, per robot."""
+        return self.fleet.clamped
 
     def drop_summary(self) -> str:
         return ", ".join(f"{r}: {c}" for r, c in zip(self.names, self.dropped) if c)
+
+    def clamp_summary(self) -> str:
+        return ", ".join(f"{r}: {c}" for r, c in zip(self.names, self.fleet.clamped) if c)
 
     def outgoing(self) -> list:
         """The publishers whose last messages a recorder must still get at the end."""
@@ -205,6 +241,8 @@ class SimulatorNode(Node):
     def destroy_node(self):
         if self.dropped.any():
             self.get_logger().warning(f"dropped cmd_vel with non-finite fields: {self.drop_summary()}")
+        if self.fleet.clamped.any():
+            self.get_logger().warning(f"clamped cmd_vel beyond the robots' limits: {self.clamp_summary()}")
         return super().destroy_node()
 
 
@@ -233,6 +271,7 @@ class LockstepDriver:
         if first and self.book.complete:
             self._advance()
 
+    @quiet_at_shutdown
     def _watchdog(self) -> None:
         node = self.node
         if node.done:
@@ -248,6 +287,9 @@ class LockstepDriver:
                 f"step {self.step}: no command from {', '.join(node.names[j] for j in late)} "
                 f"within {self.book.step_timeout:g} s: stopped for this step, not waited for until it answers")
             self._advance()
+            return
+        if self.book.complete:  # every agent absent: nobody's answer will advance the step
+            self._advance()  # (each new step's odometry still goes to all, so they can return)
             return
         resend = self.book.to_resend(now)
         if resend:
@@ -291,6 +333,7 @@ class RealtimeDriver:
     def on_command(self, i: int) -> None:
         self.cmd_rx[i] = time.monotonic()
 
+    @quiet_at_shutdown
     def _tick(self) -> None:
         node, fleet = self.node, self.node.fleet
         if node.done:
@@ -313,13 +356,15 @@ class RealtimeDriver:
             node.finish()
 
 
-def _wait_delivered(node: SimulatorNode) -> None:
+def _wait_delivered(node: SimulatorNode) -> int:
     """After the run: wait until every subscriber acknowledged the last messages (a
     recorder must get them; agents need nothing more), at most 2 s (0.2 s without a
-    recorder), so the process may exit without losing them."""
+    recorder), so the process may exit without losing them.  Exit code 1 when the
+    trajectory file could not be written."""
     from .process import wait_delivered
 
     wait_delivered(node.outgoing(), 2.0 if node.recorder_expected else 0.2)
+    return 1 if node.trajectory_error else 0
 
 
 def main(args=None) -> int:

@@ -204,15 +204,17 @@ class BagWriter:
         self.counts: dict[str, int] = {}
         self.closed = False
 
-    def add_channel(self, topic: str, type_name: str, offered_qos: str = "") -> int:
-        """Register ``topic`` of ``type_name`` (``pkg/msg/Type``); returns its channel id."""
+    def add_channel(self, topic: str, type_name: str, offered_qos: str = "", schema: bytes | None = None) -> int:
+        """Register ``topic`` of ``type_name`` (``pkg/msg/Type``); returns its channel id.
+        ``schema``: the ``ros2msg`` definition to store (default: read from the installed
+        ``.msg`` files)."""
         if topic in self.channels:
             return self.channels[topic]
         pkg, kind, name = _split(type_name)
         full = f"{pkg}/{kind}/{name}"
         if full not in self._schemas:
             self._schemas[full] = self._writer.register_schema(
-                name=full, encoding="ros2msg", data=message_definition(full).encode())
+                name=full, encoding="ros2msg", data=schema if schema else message_definition(full).encode())
         cid = self._writer.register_channel(
             topic=topic, message_encoding="cdr", schema_id=self._schemas[full],
             metadata={"offered_qos_profiles": offered_qos, "topic_type": full})
@@ -338,18 +340,42 @@ def read_bag(path: str | Path) -> BagContents:
 def recover(src: str | Path, dst: str | Path) -> tuple[int, bool]:
     """Copy every readable record of ``src`` (e.g. a file whose recorder was killed) into
     a finished, indexed ``dst``.  Returns ``(messages, src_was_complete)``."""
+    import os
+    import tempfile
+
     bag = read_bag(src)
-    w = BagWriter(dst)
+    if bag.profile != "ros2":
+        raise BagError(f"{src}: not a ROS 2 recording (MCAP profile {bag.profile!r}, expected 'ros2')")
+    dst = Path(dst)
+    try:  # written beside dst and renamed at the end: a refusal leaves no partial file
+        fd, tmp = tempfile.mkstemp(prefix=f".{dst.name}.", suffix=".part", dir=dst.parent if str(dst.parent) else ".")
+    except OSError as err:
+        raise BagError(f"{dst}: cannot write ({err.strerror or err})") from None
+    os.close(fd)
     try:
-        for topic, type_name in bag.channels.items():
-            w.add_channel(topic, type_name, bag.qos.get(topic, ""))
-        for name, data in bag.attachments.items():
-            w.attach(name, data, "application/yaml" if name.endswith(".yaml") else "application/octet-stream", 0)
-        for name, data in bag.metadata.items():
-            w.metadata(name, data)
-        for m in bag.messages:
-            w.write(m.topic, m.data, m.log_time, m.publish_time)
+        w = BagWriter(tmp)
+        try:
+            for topic, type_name in bag.channels.items():
+                w.add_channel(topic, type_name, bag.qos.get(topic, ""), bag.schemas.get(type_name))
+            for name, data in bag.attachments.items():
+                w.attach(name, data, "application/yaml" if name.endswith(".yaml") else "application/octet-stream", 0)
+            for name, data in bag.metadata.items():
+                w.metadata(name, data)
+            for m in bag.messages:
+                w.write(m.topic, m.data, m.log_time, m.publish_time)
+        except BagError as err:
+            raise BagError(f"{src}: cannot be recovered: {err}") from None
+        finally:
+            w.close()
+        umask = os.umask(0)
+        os.umask(umask)
+        try:
+            os.chmod(tmp, 0o666 & ~umask)  # as a file opened for writing would be
+            os.replace(tmp, dst)
+        except OSError as err:
+            raise BagError(f"{dst}: cannot write ({err.strerror or err})") from None
     finally:
-        w.close()
+        if os.path.exists(tmp):
+            os.unlink(tmp)
     return len(bag.messages), bag.complete
 

@@ -13,8 +13,8 @@ __all__ = ['saturate_planar', 'saturate_unicycle']
 
 def saturate_planar(u: np.ndarray, u_max: float) -> np.ndarray:
     """Saturation 1: where ``|u| > u_max``, scale ``u`` to ``u_max`` keeping its direction."""
-    norm = np.hypot(u[:, 0], u[:, 1])
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+        norm = np.hypot(u[:, 0], u[:, 1])
         f = np.where(norm > u_max, u_max / norm, 1.0)
         out = u * f[:, None]
         huge = np.isinf(norm) & np.isfinite(u).all(axis=1)  # finite u, norm past the float range

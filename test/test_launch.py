@@ -55,28 +55,57 @@ def test_the_launch_node_list_is_the_run_processes_plan(paper, paper_path, mode,
 
 
 def test_run_processes_starts_the_plan(paper, monkeypatch):
-    """run_processes starts plan_nodes' list (the launch file's) and nothing else."""
+    """run_processes starts plan_nodes' list (the launch file's) and nothing else: each
+    node's command line is the scenario file, then the run's own values as a parameters
+    file by node name (so they beat the scenario's sections); the simulator last, once the
+    others are on the graph."""
     import subprocess
+
+    import yaml
 
     from formation_ros import runner
 
     started = []
+    state = {"over": False}
 
     class Stop(Exception):
         pass
 
+    class Graph:  # every node is up at once; nothing else of the ROS graph is needed
+        t = 0.0
+
+        def __init__(self, domain):
+            pass
+
+        def spin(self, seconds):
+            pass
+
+        def nodes_up(self, names):
+            return len(names)
+
+        def close(self):
+            pass
+
     def fake_popen(cmd, **kw):
         started.append(cmd)
         if len(started) == len(plan_nodes(paper, "realtime", None)):
+            state["over"] = True  # no process is left to signal
+            overrides = cmd[cmd.index("--params-file", cmd.index("--params-file") + 1) + 1]
+            state["overrides"] = yaml.safe_load(open(overrides).read())
             raise Stop
-        return types.SimpleNamespace(pid=0, poll=lambda: 0, wait=lambda timeout=None: 0)
+        return types.SimpleNamespace(pid=0, poll=lambda: 0 if state["over"] else None,
+                                     wait=lambda timeout=None: 0, returncode=None)
 
     monkeypatch.setattr(subprocess, "Popen", fake_popen)
+    monkeypatch.setattr(runner, "_ClockWatch", Graph)
     with pytest.raises(Stop):
         runner.run_processes(paper, runner.RunOptions("realtime", domain=0))
-    expected = [runner.command_line(s, paper, "warn") for s in plan_nodes(paper, "realtime", None)]
-    strip = [c[:-2] if c[-1].startswith("trajectory_file:=") else c for c in started]  # the run's own file
-    assert strip == [c for c in expected]
+    specs = plan_nodes(paper, "realtime", None)
+    overrides = started[0][started[0].index("--params-file", started[0].index("--params-file") + 1) + 1]
+    assert started == [runner.command_line(s, paper, "warn", overrides) for s in specs]
+    run_values = state["overrides"]
+    assert run_values["/simulator"]["ros__parameters"].pop("trajectory_file")  # the run's own file
+    assert run_values == {runner.node_name(s): {"ros__parameters": s.parameters} for s in specs if s.parameters}
 
 
 def test_bad_launch_arguments_are_one_line_errors(paper_path):

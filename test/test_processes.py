@@ -344,8 +344,9 @@ def test_processes_run_values_beat_the_scenarios_own_sections(paper_path, tmp_pa
 ])
 def test_agent_executable_refuses_bad_ros_args_in_one_line(args, line, paper_path, domain_id):
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
-    exe = Path(sys.executable).parent / "agent"
-    r = subprocess.run([str(exe), *[str(paper_path) if a == "PAPER" else a for a in args]], env=env,
+    from formation_ros.runner import executable
+
+    r = subprocess.run([*executable("agent"), *[str(paper_path) if a == "PAPER" else a for a in args]], env=env,
                        capture_output=True, text=True, timeout=60)
-    assert r.returncode == 2 and r.stderr.strip() == line or r.stderr.strip().startswith(line), r.stderr
+    assert r.returncode == 2 and r.stderr.strip().startswith(line), r.stderr
     assert len(r.stderr.strip().splitlines()) == 1

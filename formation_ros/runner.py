@@ -517,9 +517,12 @@ def run_processes(scenario: Scenario, options: RunOptions | None = None, log=Non
     # the nodes' log lines (stderr) go to this process's stderr; their stdout is not ours
     out, err = (log, log) if log is not None else (subprocess.DEVNULL, None)
     specs = plan_nodes(scenario, mode, opts.bag)
+    changed = _changed_values(scenario)
     for spec in specs:
         if spec.executable == "simulator":
             spec.parameters["trajectory_file"] = str(traj)
+        for k, v in changed.get(spec.executable, {}).items():
+            spec.parameters.setdefault(k, v)
     overrides = write_overrides(specs, tmp / "run.yaml")
     t0 = time.monotonic()
     started: list[tuple[NodeSpec, subprocess.Popen]] = []
@@ -615,6 +618,19 @@ def run_processes(scenario: Scenario, options: RunOptions | None = None, log=Non
                 watch.close()
             _stop_all(started)
             shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _changed_values(scenario: Scenario) -> dict[str, dict[str, Any]]:
+    """Per executable, the shared values of ``scenario`` that differ from its file (what
+    ``run --duration`` changes) and that the node declares: the node processes read the
+    file, so they get these on top of it."""
+    from .core.scenario import load_scenario
+    from .core.schema import AGENT_KEYS, SIMULATOR_NODE_PARAMS
+
+    on_file = load_scenario(scenario.path).shared
+    changed = {k: list(v) if isinstance(v, tuple) else v for k, v in scenario.shared.items() if on_file.get(k) != v}
+    return {"simulator": {k: v for k, v in changed.items() if k in SIMULATOR_NODE_PARAMS},
+            "agent": {k: v for k, v in changed.items() if k in AGENT_KEYS}}
 
 
 def _stop_all(started) -> None:

@@ -317,7 +317,8 @@ def test_agents_stopped_mid_publish_print_nothing(tmp_path, domain_id, shm_clean
 def test_processes_run_values_beat_the_scenarios_own_sections(paper_path, tmp_path, domain_id, shm_clean):
     """The scenario sets its own trajectory file, wait_for_recorder: false and a recorder
     output: run --processes --bag still waits for the recorder (every /clock step is in
-    the bag), records to --bag, and writes the scenario's trajectory file as well."""
+    the bag), records to --bag, and writes the scenario's trajectory file as well; and
+    --duration reaches the node processes, which read the file (2 s there, 1 s run)."""
     import yaml
 
     from formation_ros.recording.bag import read_bag
@@ -328,14 +329,15 @@ def test_processes_run_values_beat_the_scenarios_own_sections(paper_path, tmp_pa
     doc["recorder"] = {"ros__parameters": {"output": str(tmp_path / "theirs.mcap")}}
     sc = tmp_path / "sc.yaml"
     sc.write_text(yaml.safe_dump(doc))
-    cli = cli_proc("run", sc, "--processes", "--bag", tmp_path / "ours.mcap", "-q", "--json", domain_id=domain_id)
+    cli = cli_proc("run", sc, "--processes", "--bag", tmp_path / "ours.mcap", "-q", "--json", "--duration", "1.0",
+                   domain_id=domain_id)
     out, err = cli.communicate(timeout=180)
     assert cli.returncode == 0, err
     assert not (tmp_path / "theirs.mcap").exists()
     clocks = [m for m in read_bag(tmp_path / "ours.mcap").messages if m.topic == "/clock"]
-    assert len({m.data for m in clocks}) == 2.0 * 50 + 1  # every step, the first one too
+    assert len({m.data for m in clocks}) == 1.0 * 50 + 1  # every step, the first one too
     own = np.load(tmp_path / "own.npz")
-    assert own["poses"].shape[0] == 2.0 * 200 + 1
+    assert own["poses"].shape[0] == 1.0 * 200 + 1
 
 
 @pytest.mark.parametrize("args,line", [

@@ -67,6 +67,7 @@ class RecorderNode(Node):
                  scenario_path: str = "", **kwargs):
         super().__init__(node_name, **kwargs)
         v = load_parameters(self, REC_KEYS, read_only=True)
+        self.lockstep = v["mode"] == "lockstep"
         self.pattern = re.compile(v["topic_pattern"]) if v["topic_pattern"] else None
         self.explicit = list(v["topics"])
         if not (self.pattern or self.explicit or v["robots"]):
@@ -144,12 +145,13 @@ class RecorderNode(Node):
             cls, topic, lambda data, topic=topic, t=type_name: self._on_message(topic, t, data), qos, raw=True)
 
     def ready(self) -> bool:
-        """Every topic it records (but /rosout, /parameter_events, /clock), and every topic
-        of ``topics``, has a matched publisher: in a formation run, every agent and the
-        simulator are there."""
+        """Every topic it records (but /rosout, /parameter_events, and /clock in real
+        time), and every topic of ``topics``, has a matched publisher: in a formation run,
+        every agent and the simulator are there.  In lock-step the simulator's /clock is
+        awaited too, so that a short run loses none of its steps."""
         if self.explicit and not all(t in self.subscriptions_by_topic for t in self.explicit):
             return False  # a listed topic has not appeared on the graph yet
-        optional = ("/rosout", "/parameter_events", "/clock")
+        optional = ("/rosout", "/parameter_events") + (() if self.lockstep else ("/clock",))
         subs = [s for t, s in self.subscriptions_by_topic.items() if s is not None and t not in optional]
         return bool(subs) and all(s.get_publisher_count() >= 1 for s in subs)
 

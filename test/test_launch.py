@@ -8,7 +8,6 @@ import types
 from pathlib import Path
 
 import pytest
-import yaml
 
 from formation_ros.core.schema import ScenarioError
 from formation_ros.runner import plan_nodes
@@ -57,36 +56,56 @@ def test_the_launch_node_list_is_the_run_processes_plan(paper, paper_path, mode,
 
 def test_run_processes_starts_the_plan(paper, monkeypatch):
     """run_processes starts plan_nodes' list (the launch file's) and nothing else: each
-    node with its own parameters file holding exactly the values the run gives it."""
+    node's command line is the scenario file, then the run's own values as a parameters
+    file by node name (so they beat the scenario's sections); the simulator last, once the
+    others are on the graph."""
     import subprocess
+
+    import yaml
 
     from formation_ros import runner
 
-    started, files = [], []
+    started = []
+    state = {"over": False}
 
     class Stop(Exception):
         pass
 
+    class Graph:  # every node is up at once; nothing else of the ROS graph is needed
+        t = 0.0
+
+        def __init__(self, domain):
+            pass
+
+        def spin(self, seconds):
+            pass
+
+        def nodes_up(self, names):
+            return len(names)
+
+        def close(self):
+            pass
+
     def fake_popen(cmd, **kw):
         started.append(cmd)
-        files.append(Path(cmd[cmd.index("--params-file") + 1]).read_text())
         if len(started) == len(plan_nodes(paper, "realtime", None)):
+            state["over"] = True  # no process is left to signal
+            overrides = cmd[cmd.index("--params-file", cmd.index("--params-file") + 1) + 1]
+            state["overrides"] = yaml.safe_load(open(overrides).read())
             raise Stop
-        return types.SimpleNamespace(pid=0, poll=lambda: 0, wait=lambda timeout=None: 0)
+        return types.SimpleNamespace(pid=0, poll=lambda: 0 if state["over"] else None,
+                                     wait=lambda timeout=None: 0, returncode=None)
 
     monkeypatch.setattr(subprocess, "Popen", fake_popen)
+    monkeypatch.setattr(runner, "_ClockWatch", Graph)
     with pytest.raises(Stop):
         runner.run_processes(paper, runner.RunOptions("realtime", domain=0))
-    plan = plan_nodes(paper, "realtime", None)
-    for cmd, text, spec in zip(started, files, plan, strict=True):
-        i = cmd.index("--params-file")
-        assert cmd[:i] + cmd[i + 2:] == [c for j, c in enumerate(runner.command_line(spec, paper, "warn", "x"))
-                                         if j not in (i, i + 1)]
-        if spec.executable == "simulator":
-            spec.parameters["trajectory_file"] = yaml.safe_load(text)["/**"]["ros__parameters"]["trajectory_file"]
-        assert text == runner.node_parameters_file(paper, spec)
-        values = yaml.safe_load(text)["/**"]["ros__parameters"]
-        assert values["mode"] == "realtime" and values["circle_radius"] == paper.law.circle_radius
+    specs = plan_nodes(paper, "realtime", None)
+    overrides = started[0][started[0].index("--params-file", started[0].index("--params-file") + 1) + 1]
+    assert started == [runner.command_line(s, paper, "warn", overrides) for s in specs]
+    run_values = state["overrides"]
+    assert run_values["/simulator"]["ros__parameters"].pop("trajectory_file")  # the run's own file
+    assert run_values == {runner.node_name(s): {"ros__parameters": s.parameters} for s in specs if s.parameters}
 
 
 def test_bad_launch_arguments_are_one_line_errors(paper_path):

@@ -24,6 +24,7 @@ import numpy as np
 from .law import LawParams, control_one, control_point, side_sign
 from .prediction import CommandLog, predict
 from .scenario import Scenario
+from .fleet import clamp_to_limits
 from .simulation import Trajectory
 from .unicycle import integrate_arc
 
@@ -94,6 +95,7 @@ def simulate_network(scenario: Scenario, net: NetworkModel, law: LawParams | Non
     sign: list = [None] * n
     logs = [CommandLog() for _ in range(n)]
     stats = NetworkStats()
+    clamped = np.zeros(n, dtype=int)
     every = max(1, steps // 100)
 
     def lost() -> bool:
@@ -135,8 +137,10 @@ def simulate_network(scenario: Scenario, net: NetworkModel, law: LawParams | Non
                     stats.cmd_lost += 1
                 else:
                     cmd_queue.setdefault(s + lag, []).append((i, v, w))
-        for i, v, w in cmd_queue.pop(s, []):
-            held[i] = (v, w)
+        for i, v, w in cmd_queue.pop(s, []):  # the robot's driver clamps to its own limits
+            cv, cw, beyond = clamp_to_limits(v, w, *scenario.robot_limits)
+            held[i] = (cv, cw)
+            clamped[i] += int(beyond)
             last_rx[i] = t
         stale = t - last_rx > net.cmd_timeout
         if stale.any():
@@ -151,7 +155,7 @@ def simulate_network(scenario: Scenario, net: NetworkModel, law: LawParams | Non
     cmds[total] = cmds[total - 1] if total else 0.0
     q = control_point(hist, law.control_point_offset)
     return Trajectory(times=times, poses=hist, control_points=q, commands=cmds,
-                      names=tuple(scenario.names)), stats
+                      names=tuple(scenario.names), clamped=clamped), stats
 
 
 def delay_margin(scenario: Scenario, loss: float = 0.0, seed: int = 0, prediction: bool | None = None,

@@ -35,6 +35,7 @@ from ..recording.bag import (
 )
 from .interfaces import LATCHED_QOS, READY_TOPIC, formation_topics, message_class
 from .params import load_parameters
+from .process import quiet_at_shutdown
 
 __all__ = ["RecorderNode", "main", "REC_KEYS"]
 
@@ -66,6 +67,7 @@ class RecorderNode(Node):
                  scenario_path: str = "", **kwargs):
         super().__init__(node_name, **kwargs)
         v = load_parameters(self, REC_KEYS, read_only=True)
+        self.lockstep = v["mode"] == "lockstep"
         self.pattern = re.compile(v["topic_pattern"]) if v["topic_pattern"] else None
         self.explicit = list(v["topics"])
         if not (self.pattern or self.explicit or v["robots"]):
@@ -102,6 +104,7 @@ class RecorderNode(Node):
         self.announced = False
         self._ready_timer = self.create_timer(0.05, self._announce)
 
+    @quiet_at_shutdown
     def _announce(self) -> None:
         """Once every formation topic has a matched publisher, say so on /recorder/ready
         (latched): a simulator with ``wait_for_recorder`` starts then, and loses nothing."""
@@ -142,12 +145,13 @@ class RecorderNode(Node):
             cls, topic, lambda data, topic=topic, t=type_name: self._on_message(topic, t, data), qos, raw=True)
 
     def ready(self) -> bool:
-        """Every topic it records (but /rosout, /parameter_events, /clock), and every topic
-        of ``topics``, has a matched publisher: in a formation run, every agent and the
-        simulator are there."""
+        """Every topic it records (but /rosout, /parameter_events, and /clock in real
+        time), and every topic of ``topics``, has a matched publisher: in a formation run,
+        every agent and the simulator are there.  In lock-step the simulator's /clock is
+        awaited too, so that a short run loses none of its steps."""
         if self.explicit and not all(t in self.subscriptions_by_topic for t in self.explicit):
             return False  # a listed topic has not appeared on the graph yet
-        optional = ("/rosout", "/parameter_events", "/clock")
+        optional = ("/rosout", "/parameter_events") + (() if self.lockstep else ("/clock",))
         subs = [s for t, s in self.subscriptions_by_topic.items() if s is not None and t not in optional]
         return bool(subs) and all(s.get_publisher_count() >= 1 for s in subs)
 

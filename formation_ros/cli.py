@@ -214,7 +214,7 @@ def _cmd_run(args) -> int:
                           log_level="info" if args.verbose else "warn", bag=args.bag,
                           latency=args.latency, loss=args.loss, seed=args.seed,
                           allow_missing_agents=args.allow_missing_agents,
-                          discovery_range=args.discovery_range, static_peers=tuple(args.static_peers or ()))
+                          discovery_range=args.discovery_range, static_peers=tuple(args.static_peers or ()),
                           start_progress=Progress("starting nodes", enabled=not args.quiet))
         res = (run_processes if args.processes else run_in_process)(sc, opts)
     except RunError as err:

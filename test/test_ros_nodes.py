@@ -348,7 +348,7 @@ def test_lockstep_with_every_agent_gone_still_ends(ros):
     shared = dict(AGENT_PARAMS, robots=["a", "b"], mode="lockstep", duration=0.4, control_rate=50.0)
     sim = ros.add(SimulatorNode(context=ros.context, parameter_overrides=params(
         **shared, **{"initial_poses.a": [2.0, 0.5, math.pi], "initial_poses.b": [2.0, -0.5, math.pi]},
-        step_timeout=0.3)))
+        step_timeout=0.3, allow_missing_agents=True)))  # asked for: start without them
     wait_for(ros.executor, lambda: sim.done, timeout=20.0, what="the run to end without any agent")
     assert sim.driver.step == 20 and sim.driver.book.absent == {0, 1}
     assert sim.poses.tolist() == [[2.0, 0.5, math.pi], [2.0, -0.5, math.pi]]

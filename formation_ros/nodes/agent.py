@@ -106,7 +106,12 @@ class AgentNode(Node):
         self._stopped_on_exit = False
 
         qos = {**topics, "mode": self.mode}  # auto QoS follows the mode the agent starts in
-        self.cmd = CmdVel(self, "cmd_vel", topics["cmd_vel_type"], topic_qos(qos, "cmd_vel", "pub"))
+        # commands are latest-value: the publisher keeps the last one only, so a link that
+        # loses or stalls never has a backlog of old commands resent (a stale command is
+        # worse than none); the subscriber's depth is qos.cmd_vel.depth
+        cmd_qos = topic_qos(qos, "cmd_vel", "pub")
+        cmd_qos.depth = 1
+        self.cmd = CmdVel(self, "cmd_vel", topics["cmd_vel_type"], cmd_qos)
         self.cmd_pub = self.cmd.pub
         self._pose_msg = PoseStamped()
         self.pose_pub = self.create_publisher(PoseStamped, "pose", topic_qos(qos, "pose", "pub"))

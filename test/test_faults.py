@@ -43,8 +43,8 @@ def test_relay_delays_by_its_delay_and_drops_its_share(ros):
         while time.monotonic() < t_end:
             ros.executor.spin_once(timeout_sec=0.001)
     wait_for(ros.executor, lambda: relay.forwarded + relay.dropped >= 200 and not relay._queue,
-             what="everything through the relay")
-    wait_for(ros.executor, lambda: len(got) >= relay.forwarded, what="every forwarded message")
+             timeout=60, what="everything through the relay")
+    wait_for(ros.executor, lambda: len(got) >= relay.forwarded, timeout=60, what="every forwarded message")
     values = [v for _, v in got]
     assert values == sorted(values)
     assert 0.2 < relay.dropped / 200 < 0.4

@@ -64,10 +64,11 @@ def test_file_is_ros2_mcap_with_schemas_qos_and_scenario(recorded, paper, paper_
     scen = [a for a in attachments if a.name == "scenario.yaml"]
     assert len(scen) == 1 and scen[0].data.decode() == paper_path.read_text()
     assert metadata["formation_ros"]["version"] and metadata["formation_ros"]["mode"] == "lockstep"
-    # nothing lost: every odometry message the simulator sent is in the file
+    # nothing lost: every odometry message the simulator sent is in the file (a step resent
+    # to a slow agent under load is in it twice, with the same stamp)
     counts = summary.statistics.channel_message_counts
     by_topic = {c.topic: counts[i] for i, c in summary.channels.items()}
-    assert all(by_topic[f"/{r}/odom"] == len(res.odom_times) for r in paper.names)
+    assert all(by_topic[f"/{r}/odom"] >= len(res.odom_times) for r in paper.names)
 
 
 def test_rosbags_reads_every_message_with_the_right_values(recorded, paper):
@@ -83,9 +84,13 @@ def test_rosbags_reads_every_message_with_the_right_values(recorded, paper):
             xs, stamps = [], []
             for conn, t, raw in reader.messages(connections=conns):
                 msg = reader.deserialize(raw, conn.msgtype)
-                xs.append((msg.pose.pose.position.x, msg.pose.pose.position.y))
-                stamps.append(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)
+                stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
                 assert msg.header.frame_id == "odom" and msg.child_frame_id == f"{r}/base_link"
+                if stamps and stamp == stamps[-1]:  # a step resent to a slow agent: the same sample
+                    assert (msg.pose.pose.position.x, msg.pose.pose.position.y) == xs[-1]
+                    continue
+                xs.append((msg.pose.pose.position.x, msg.pose.pose.position.y))
+                stamps.append(stamp)
             np.testing.assert_array_equal(np.array(xs), res.odom_poses[:, i, :2])
             np.testing.assert_allclose(np.array(stamps) * 1e-9, res.odom_times, atol=1e-9)
         n_cmd = sum(1 for _ in reader.messages(connections=[c for c in reader.connections

@@ -57,3 +57,45 @@ def test_law_params_compare_by_value():
     assert a != c and a.same_geometry(c)
     d = LawParams(target=[0.0, 1.5], circle_radius=0.5, obstacle_centers=[[2.0, 0.0]], obstacle_radii=[0.3])
     assert not a.same_geometry(d)
+
+
+def test_neighbour_book_lockstep_waits_for_the_step_then_drops_the_silent_and_takes_them_back():
+    from formation_ros.core.lockstep import NeighbourBook
+
+    book = NeighbourBook(["b", "c"], timeout=1.0)
+    assert book.missing(0) == ["b", "c"]
+    book.put("b", 0, (1.0, 2.0, 0.0), now=0.0)
+    assert book.missing(0) == ["c"]
+    assert book.overdue(0, waiting_since=0.0, now=0.9) == []  # within the timeout: wait
+    assert book.overdue(0, waiting_since=0.0, now=1.1) == ["c"] and set(book.dropped) == {"c"}
+    assert book.missing(0) == [] and book.used() == ["b"]  # computed without c
+    book.put("b", 20, (1.1, 2.0, 0.0), now=1.2)
+    assert book.missing(20) == []  # c is not waited for again ...
+    assert book.rejoined() == []
+    book.put("c", 20, (5.0, 5.0, 0.0), now=1.3)  # ... until it comes back
+    assert book.rejoined() == ["c"] and book.rejoined() == []
+    assert book.used() == ["b", "c"] and book.missing(40) == ["b", "c"]
+    book.put("b", 10, (0.0, 0.0, 0.0), now=1.4)
+    assert book.value("b") == (1.1, 2.0, 0.0)  # an older stamp is ignored
+    book.add(["d", "b"])
+    assert book.names == ["b", "c", "d"] and book.value("d") is None
+
+
+def test_neighbour_book_realtime_drops_a_source_whose_poses_stop():
+    from formation_ros.core.lockstep import NeighbourBook
+
+    book = NeighbourBook(["b", "c"], timeout=0.5)
+    book.start_clock(10.0)
+    book.put("b", 1, "pose", now=10.3)
+    assert book.stale(10.4) == []
+    assert book.stale(10.6) == ["c"]  # never sent anything
+    book.put("b", 2, "pose", now=10.6)
+    assert book.stale(11.0) == [] and book.stale(11.2) == ["b"]
+    assert book.stale(12.0) == []  # named once
+    assert book.used() == []
+    book.put("b", 3, "pose", now=12.0)
+    assert book.rejoined() == ["b"] and book.used() == ["b"]
+    shared = {}  # several agents of one process read the same latest samples
+    one, two = NeighbourBook(["b"], 0.5, shared), NeighbourBook(["b", "c"], 0.5, shared)
+    one.put("b", 5, "pose", now=0.0)
+    assert two.value("b") == "pose" and set(shared) == {"b", "c"}

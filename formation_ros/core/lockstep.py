@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["StepBook", "StartGate", "RESEND_AFTER"]
+__all__ = ["StepBook", "StartGate", "NeighbourBook", "RESEND_AFTER"]
 
 #: Wall time (s) after which a step's odometry is sent again to the agents that have not
 #: answered (they answer each stamp once), in case it went out before they matched.
@@ -108,3 +108,100 @@ class StartGate:
             warnings.append(f"starting without the recorder (not ready in {self.timeout:g} s)")
         self.started_at = now
         return True, warnings
+
+
+class NeighbourBook:
+    """What one agent knows of the other sources it uses (the other robots' poses, a live
+    target): the latest sample of each (``latest``: name -> ``(stamp_ns, value,
+    arrived_at)``, possibly shared by every agent of a process), and who is dropped.
+
+    A source is *dropped* from the neighbour set when it falls silent for ``timeout``
+    seconds: in real time, when its latest sample is older than that (:meth:`stale`); in
+    lock-step, when the agent has waited that long for its sample of the step
+    (:meth:`overdue`).  It rejoins with its next sample (:meth:`rejoined`).  Times are
+    monotonic seconds given by the caller.
+    """
+
+    def __init__(self, names, timeout: float, latest: dict | None = None):
+        self.timeout = timeout
+        self.names: list[str] = []
+        self.latest = {} if latest is None else latest
+        self.dropped: dict[str, float] = {}  # name -> arrival time of its latest sample when dropped
+        self._first_check = math.inf
+        self.add(names)
+
+    def add(self, names) -> None:
+        """Use these sources too (already known ones are kept)."""
+        for name in names:
+            if name not in self.names:
+                self.names.append(name)
+                self.latest.setdefault(name, None)
+
+    def put(self, name: str, stamp: int, value, now: float) -> None:
+        """A sample of ``name`` stamped ``stamp`` (ns) arrived (older stamps are ignored)."""
+        last = self.latest.get(name)
+        if last is not None and stamp < last[0]:
+            return
+        self.latest[name] = (stamp, value, now)
+
+    def value(self, name: str):
+        last = self.latest.get(name)
+        return None if last is None else last[1]
+
+    def rejoined(self) -> list[str]:
+        """The dropped sources that sent a sample since they were dropped: in use again."""
+        back = []
+        for n, mark in list(self.dropped.items()):
+            last = self.latest.get(n)
+            if last is not None and last[2] > mark:
+                del self.dropped[n]
+                back.append(n)
+        return back
+
+    def used(self) -> list[str]:
+        """The sources not dropped, in the order they were added."""
+        return [n for n in self.names if n not in self.dropped]
+
+    def missing(self, stamp: int) -> list[str]:
+        """Lock-step: the sources in use that have no sample stamped ``stamp`` yet."""
+        out = []
+        for n in self.names:
+            if n in self.dropped:
+                continue
+            last = self.latest.get(n)
+            if last is None or last[0] != stamp:
+                out.append(n)
+        return out
+
+    def _drop(self, names) -> None:
+        for n in names:
+            last = self.latest.get(n)
+            self.dropped[n] = -math.inf if last is None else last[2]
+
+    def overdue(self, stamp: int, waiting_since: float, now: float) -> list[str]:
+        """Lock-step: after ``timeout`` s of waiting for step ``stamp``, drop the sources
+        still missing and return them (empty while within time)."""
+        if now - waiting_since <= self.timeout:
+            return []
+        late = self.missing(stamp)
+        self._drop(late)
+        return late
+
+    def stale(self, now: float) -> list[str]:
+        """Real time: drop the sources whose latest sample is older than ``timeout`` s
+        (one that never sent counts from :meth:`start_clock`) and return them."""
+        out = []
+        for n in self.names:
+            if n in self.dropped:
+                continue
+            last = self.latest.get(n)
+            arrived = self._first_check if last is None else last[2]
+            if now - arrived > self.timeout:
+                out.append(n)
+        self._drop(out)
+        return out
+
+    def start_clock(self, now: float) -> None:
+        """Real time: a source that never sends counts as silent from ``now`` on."""
+        if self._first_check == math.inf:
+            self._first_check = now

@@ -1,7 +1,15 @@
 """Scores of a run from its arrays, and the paper's claims as PASS/FAIL.  numpy only, no ROS.
 
 Inputs are what :func:`formation_ros.core.simulation.simulate` returns (or what a recorded
-run is turned into): ``times (T,)`` in s and control points ``(T, n, 2)`` in m.
+run is turned into): ``times (T,)`` in s and control points ``(T, n, 2)`` in m; with a
+moving target, its position at each sample.
+
+A claim is made only where it applies: Theorem 1 when every active term of the law keeps
+it (with the safety filter on: over the periods where a robot's filter did not act),
+Corollary 1 only for the paper's law on a fixed target (the spacing term and the filter
+move robots around C by design), ``min_separation`` when ``claims.min_separation > 0``,
+``spacing`` when ``k_s > 0``.  What is not claimed is said, with the reason
+(:attr:`Report.not_claimed`).
 """
 from __future__ import annotations
 
@@ -10,9 +18,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .law import LawParams, control_point
+from .law import ACTIVE, INFEASIBLE, LawParams, control_point, control_status, ring_gaps, side_sign
+from .law import theorem_1_applies
 
-__all__ = ["RobotScore", "Report", "score", "score_poses", "LYAPUNOV_TOLERANCE"]
+__all__ = ["RobotScore", "Report", "score", "score_poses", "filter_status_of", "separations", "angular_gaps",
+           "hold_allowance", "LYAPUNOV_TOLERANCE"]
 
 #: Allowed growth of |e_i| between two samples (m^2), relative to the largest |e_i|:
 #: floating-point noise, not a property of the law.
@@ -30,9 +40,13 @@ class RobotScore:
     final_radius_error: float  # | |q(T) - C| - l |
     convergence_time: float | None  # first time after which the radius error stays < tolerance
     side_changes: int  # sign changes of the side of the line C-O_j, summed over obstacles
-    lyapunov_nonincreasing: bool  # |e_i| never increased
+    lyapunov_nonincreasing: bool  # |e_i| never increased (over the periods it is claimed for)
     nonfinite_at: float | None = None
     lyapunov_finite: bool = True  # |e_i| could be compared at every sample
+    min_separation: float = math.inf  # minimum over time of the distance to any other robot's control point
+    nearest: str = ""  # the robot it came closest to
+    filter_active: int = 0  # control steps at which the safety filter changed its command
+    filter_infeasible: int = 0  # control steps at which the filter found no safe command (braked)
 
     @property
     def min_clearance(self) -> float:
@@ -55,6 +69,16 @@ class Report:
 
     robots: tuple[RobotScore, ...]
     claims: dict = field(default_factory=dict)
+    not_claimed: dict = field(default_factory=dict)  # claim name -> why it does not apply
+    final_gaps: tuple[float, ...] = ()  # deg: each robot's final gap to the next one counter-clockwise
+    spacing_time: float | None = None  # s: from then on every gap within the spacing tolerance of 360/N
+    spacing_tolerance: float = 1.0  # deg
+    filter_on: bool = False
+
+    @property
+    def gap_spread(self) -> float:
+        """Largest minus smallest final angular gap (deg); 0 with fewer than two robots."""
+        return max(self.final_gaps) - min(self.final_gaps) if len(self.final_gaps) >= 2 else 0.0
 
     @property
     def lyapunov_nonincreasing(self) -> bool:
@@ -79,30 +103,56 @@ class Report:
                     "side_changes": r.side_changes,
                     "finite": r.finite,
                     "nonfinite_at": r.nonfinite_at,
+                    "min_separation": num(r.min_separation),
+                    "nearest": r.nearest or None,
+                    "filter_active": r.filter_active,
+                    "filter_infeasible": r.filter_infeasible,
                 }
                 for r in self.robots
             ],
             "lyapunov_nonincreasing": self.lyapunov_nonincreasing,
+            "final_gaps": [num(g) for g in self.final_gaps],
+            "gap_spread": num(self.gap_spread),
+            "spacing_time": num(self.spacing_time),
             "claims": self.claims,
+            "not_claimed": self.not_claimed,
         }
 
     def format_table(self) -> str:
+        many = len(self.robots) >= 2
         head = f"{'robot':<12} {'min clearance [m]':>18} {'final radius error [m]':>23} " \
                f"{'converged at [s]':>17} {'side changes':>13}"
+        if many:
+            head += f" {'min separation [m]':>19}"
+        if self.filter_on:
+            head += f" {'filter acted':>13} {'infeasible':>11}"
         lines = [head, "-" * len(head)]
         for r in self.robots:
             conv = "never" if r.convergence_time is None else f"{r.convergence_time:.2f}"
             clear = "no obstacle" if not r.clearances else _fmt(r.min_clearance, ".4f")
             sides = "non-finite" if r.nonfinite_at is not None and r.clearances else f"{r.side_changes:d}"
-            lines.append(f"{r.name:<12} {clear:>18} {_fmt(r.final_radius_error, '.3e'):>23} {conv:>17} "
-                         f"{sides:>13}")
+            line = f"{r.name:<12} {clear:>18} {_fmt(r.final_radius_error, '.3e'):>23} {conv:>17} {sides:>13}"
+            if many:
+                line += f" {_fmt(r.min_separation, '.4f'):>19}"
+            if self.filter_on:
+                line += f" {r.filter_active:>13d} {r.filter_infeasible:>11d}"
+            lines.append(line)
         bad = [r for r in self.robots if r.nonfinite_at is not None]
         if bad:
             lines.append("non-finite trajectory: " + ", ".join(f"{r.name} from t = {r.nonfinite_at:.2f} s"
                                                                for r in bad))
+        if many and self.final_gaps:
+            when = "never" if self.spacing_time is None else f"{self.spacing_time:.2f} s"
+            lines.append("")
+            lines.append(f"final angular gaps: {_fmt(min(self.final_gaps), '.2f')} to "
+                         f"{_fmt(max(self.final_gaps), '.2f')} deg (spread {_fmt(self.gap_spread, '.2f')} deg; "
+                         f"even: {360.0 / len(self.robots):.2f} deg), within {self.spacing_tolerance:g} deg of "
+                         f"even from: {when}")
         lines.append("")
         for c in self.claims.values():
             lines.append(f"{'PASS' if c['pass'] else 'FAIL'}  {c['text']}")
+        for text in self.not_claimed.values():
+            lines.append(f"--    {text}")
         return "\n".join(lines)
 
 
@@ -127,16 +177,80 @@ def _distance(q: np.ndarray, point: np.ndarray) -> np.ndarray:
     return 4.0 * np.hypot(dq[..., 0], dq[..., 1])
 
 
-def _lyapunov(rho: np.ndarray, l: float) -> tuple[np.ndarray, np.ndarray]:
+def separations(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(min distance to any other robot (T, n), index of that robot (T, n))`` for control
+    points ``q (T, n, 2)`` (m); ``inf`` and -1 with one robot."""
+    T, n = q.shape[:2]
+    dist = np.full((T, n), np.inf)
+    who = np.full((T, n), -1, dtype=int)
+    if n < 2:
+        return dist, who
+    chunk = max(1, 4_000_000 // (n * n))
+    for a in range(0, T, chunk):
+        d = q[a:a + chunk, :, None, :] - q[a:a + chunk, None, :, :]
+        r = np.hypot(d[..., 0], d[..., 1])
+        r[:, np.arange(n), np.arange(n)] = np.inf
+        who[a:a + chunk] = np.argmin(r, axis=2)
+        dist[a:a + chunk] = np.take_along_axis(r, who[a:a + chunk, :, None], axis=2)[..., 0]
+    return dist, who
+
+
+def angular_gaps(q: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """Each robot's gap to the next one counter-clockwise around C, ``(T, n)`` rad."""
+    dq = q - targets[:, None, :]
+    sigma = np.arctan2(dq[..., 1], dq[..., 0])
+    return np.array([ring_gaps(s)[0] for s in sigma]).reshape(q.shape[:2])
+
+
+def hold_allowance(times: np.ndarray, poses: np.ndarray, d: float, targets: np.ndarray,
+                   target_speed: np.ndarray | None = None) -> np.ndarray:
+    """How much ``|e_i|`` may grow between two samples from the zero-order hold alone
+    (m^2), ``(T - 1, n)``: Theorem 1 is about the law in continuous time, and a command
+    held over a period ``h`` moves the control point along an arc, not along the
+    commanded velocity.  With ``e(h) = e(0) + e_dot(0) h + (1/2) e_ddot h^2`` and the law
+    making ``sign(e) e_dot(0) <= 0``, ``|e|`` grows by at most ``(1/2) max|e_ddot| h^2``,
+    ``e_ddot = 2 |r_dot|^2 + 2 r . q_ddot`` (``r = q - C``), bounded by the arc of each
+    period: speed ``s = chord / sinc(phi / 2) / h``, turn ``phi`` (the heading's), so
+    ``|q_ddot| = s |phi| / h``.  A term that pushed ``|e|`` up would show at first order
+    in ``h``, far above this second-order allowance."""
+    from .unicycle import wrap_angle
+
+    times = np.asarray(times, dtype=float)
+    q = control_point(poses, d)
+    if len(times) < 2:
+        return np.zeros((0, q.shape[1]))
+    h = np.diff(times)[:, None]
+    phi = np.abs(wrap_angle(np.diff(poses[..., 2], axis=0)))
+    step = np.diff(q, axis=0)
+    chord = np.hypot(step[..., 0], step[..., 1])
+    half = 0.5 * phi
+    with np.errstate(divide="ignore", invalid="ignore"):
+        arc = np.where(half > 1e-9, chord * half / np.sin(half), chord)
+        s = np.where(h > 0, arc / h, 0.0)
+    cs = 0.0 if target_speed is None else np.maximum(target_speed[:-1], target_speed[1:])[:, None]
+    r0 = np.hypot(*(q[:-1] - targets[:-1, None, :]).transpose(2, 0, 1))
+    rel = s + cs
+    return (rel * h) ** 2 + (r0 + rel * h) * s * phi * h
+
+
+def _lyapunov(rho: np.ndarray, l: float, checked: np.ndarray | None = None,
+              allowance: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Per robot: ``|e| = |rho^2 - l^2|`` never grew by more than ``LYAPUNOV_TOLERANCE``
-    times the largest ``|e|`` (at least 1 m^2), and whether every ``|e|`` could be compared.
+    times the largest ``|e|`` (at least 1 m^2) plus ``allowance (T-1, n)`` (m^2, the
+    zero-order hold's, see :func:`hold_allowance`), over the intervals ``checked (T-1, n)``
+    (all by default), and whether every ``|e|`` could be compared.
 
     ``|e|`` is compared divided by that scale; past the float range (``rho`` > 1e154 m)
-    the quotient is formed from logarithms, so a finite trajectory always gets a verdict."""
+    the quotient is formed from logarithms, so a finite trajectory always gets a verdict
+    (the allowance, negligible there, is then left out)."""
     e_abs = np.abs(rho - l) * (rho + l)
     if np.isfinite(e_abs).all():
-        scaled = e_abs / max(1.0, float(e_abs.max(initial=0.0)))
+        scale = max(1.0, float(e_abs.max(initial=0.0)))
+        scaled = e_abs / scale
+        if allowance is not None:
+            allowance = allowance / scale
     else:
+        allowance = None
         with np.errstate(divide="ignore", invalid="ignore"):
             log_e = np.log(np.abs(rho - l)) + np.where(rho > 0, np.log(rho) + np.log1p(l / rho), np.log(l))
         finite_log = log_e[np.isfinite(log_e) | (log_e == -np.inf)]
@@ -144,33 +258,64 @@ def _lyapunov(rho: np.ndarray, l: float) -> tuple[np.ndarray, np.ndarray]:
         scaled = np.exp(log_e - log_scale)
     comparable = np.isfinite(scaled).all(axis=0)
     growth = np.diff(scaled, axis=0)
-    return ~(growth > LYAPUNOV_TOLERANCE).any(axis=0) & comparable, comparable
+    if allowance is not None:
+        growth = growth - allowance
+    bad = growth > LYAPUNOV_TOLERANCE
+    if checked is not None:
+        bad &= checked
+    return ~bad.any(axis=0) & comparable, comparable
 
 
 def score(times: np.ndarray, q: np.ndarray, names, law: LawParams,
-          min_clearance: float = 0.0, radius_tolerance: float = 1e-3) -> Report:
+          min_clearance: float = 0.0, radius_tolerance: float = 1e-3, targets: np.ndarray | None = None,
+          min_separation: float = 0.0, spacing_tolerance: float = 1.0,
+          filter_status: np.ndarray | None = None, hold: np.ndarray | None = None) -> Report:
     """Score a run: ``times (T,)`` s, control points ``q (T, n, 2)`` m.
 
     ``min_clearance`` is the claimed bound (m) for the obstacle claim; ``radius_tolerance``
-    (m) defines convergence.  See :class:`RobotScore` for each metric.  A claim on a
-    figure that is not finite (a robot whose trajectory is not, or an ``|e_i|`` that
-    cannot be compared) fails and names the robots and the reason.
+    (m) defines convergence; ``targets (T, 2)`` is the target C at each sample (default:
+    ``law.target`` throughout); ``min_separation`` (m) the bound of the separation claim
+    (0: not claimed); ``spacing_tolerance`` (deg) that of the spacing claim (made when
+    ``law.spacing`` is on); ``filter_status (T - 1, n)`` the safety filter's status at the
+    control step from each sample to the next (see :func:`filter_status_of`; a last row
+    is ignored); ``hold (T - 1, n)`` the growth of ``|e_i|`` the zero-order hold alone may
+    cause (:func:`hold_allowance`; default none: float noise only).  See
+    :class:`RobotScore` for each metric.  A claim on a figure that is not finite (a robot
+    whose trajectory is not, or an ``|e_i|`` that cannot be compared) fails and names the
+    robots and the reason.
     """
     times = np.asarray(times, dtype=float)
     q = np.asarray(q, dtype=float)
-    C, l = law.target, law.circle_radius
+    T, n = q.shape[:2]
+    C = np.broadcast_to(law.target if targets is None else np.asarray(targets, dtype=float), (T, 2))
+    l = law.circle_radius
+    moving = targets is not None and bool(np.any(C != C[0]))
+    applies, breaking = theorem_1_applies(law)
+    status = None  # one row per control step: the step from sample k to k + 1
+    if filter_status is not None:
+        status = np.asarray(filter_status)[:max(T - 1, 0)]
+    while_inactive = not applies and breaking == ["safety"] and status is not None
+    checked = None
+    if while_inactive:
+        checked = np.zeros((max(T - 1, 0), n), dtype=bool)
+        checked[:status.shape[0]] = status == 0
     with np.errstate(over="ignore", invalid="ignore"):
         finite_q = np.isfinite(q).all(axis=-1)  # (T, n)
-        rho = _distance(q, C)  # (T, n)
+        rho = _distance(q, C[:, None, :])  # (T, n)
         radius_err = np.abs(rho - l)
-        lyap, comparable = _lyapunov(rho, l)
+        lyap, comparable = _lyapunov(rho, l, checked, hold)
         if len(law.obstacle_radii):
             clear = np.stack([(_distance(q, o) - r).min(axis=0)
                               for o, r in zip(law.obstacle_centers, law.obstacle_radii)], axis=1)  # (n, m)
-            sides = _side_changes(q, C, law.obstacle_centers)
+            sides = _side_changes(q, C[0], law.obstacle_centers)
         else:
             clear = np.zeros((q.shape[1], 0))
             sides = np.zeros(q.shape[1], dtype=int)
+        sep, who = separations(q)
+        sep = np.where(np.isnan(sep), np.inf, sep)
+        k_sep = np.argmin(sep, axis=0) if T else np.zeros(n, dtype=int)
+    acted = np.zeros(n, dtype=int) if status is None else np.count_nonzero(status == ACTIVE, axis=0)
+    braked = np.zeros(n, dtype=int) if status is None else np.count_nonzero(status == INFEASIBLE, axis=0)
 
     robots = []
     for i, name in enumerate(names):
@@ -182,11 +327,26 @@ def score(times: np.ndarray, q: np.ndarray, names, law: LawParams,
         else:
             conv = float(times[outside[-1] + 1])
         bad = np.nonzero(~finite_q[:, i])[0]
+        nearest = names[who[k_sep[i], i]] if n >= 2 and who[k_sep[i], i] >= 0 else ""
         robots.append(RobotScore(
             name=name, clearances=tuple(float(c) for c in clear[i]),
             final_radius_error=float(radius_err[-1, i]), convergence_time=conv,
             side_changes=int(sides[i]), lyapunov_nonincreasing=bool(lyap[i]),
-            nonfinite_at=float(times[bad[0]]) if len(bad) else None, lyapunov_finite=bool(comparable[i])))
+            nonfinite_at=float(times[bad[0]]) if len(bad) else None, lyapunov_finite=bool(comparable[i]),
+            min_separation=float(sep[k_sep[i], i]) if n >= 2 else math.inf, nearest=nearest,
+            filter_active=int(acted[i]), filter_infeasible=int(braked[i])))
+
+    even = 360.0 / n if n else 0.0
+    final_gaps, spacing_time = (), None
+    if n >= 2:
+        with np.errstate(invalid="ignore"):
+            gaps = np.degrees(angular_gaps(q, C))  # (T, n)
+            final_gaps = tuple(float(g) for g in gaps[-1])
+            off = np.nonzero(~(np.abs(gaps - even).max(axis=1) < spacing_tolerance))[0]  # NaN counts as off
+        if len(off) == 0:
+            spacing_time = float(times[0])
+        elif off[-1] != T - 1:
+            spacing_time = float(times[off[-1] + 1])
 
     def not_finite(figure) -> list[str]:
         return [r.name for r in robots if r.nonfinite_at is not None or not figure(r)]
@@ -202,7 +362,7 @@ def score(times: np.ndarray, q: np.ndarray, names, law: LawParams,
         return f"; {what} is not finite for {', '.join(parts)}"
 
     has_obs = bool(len(law.obstacle_radii))
-    claims = {}
+    claims, not_claimed = {}, {}
     if has_obs:
         nf = not_finite(lambda r: all(math.isfinite(c) for c in r.clearances))
         ok = [r for r in robots if r.name not in nf]
@@ -224,24 +384,102 @@ def score(times: np.ndarray, q: np.ndarray, names, law: LawParams,
         "tolerance": radius_tolerance, "worst": worst.final_radius_error if worst else None,
         "robot": worst.name if worst else None, "nonfinite": nf,
         "text": f"convergence: every robot ends within {radius_tolerance:g} m of the circle "
-                f"of radius {l:g} m ({worst_text})" + why(nf, "the radius error"),
+                f"of radius {l:g} m{' around the moving target' if moving else ''} ({worst_text})"
+                + why(nf, "the radius error"),
     }
-    nf = not_finite(lambda r: r.lyapunov_finite)
-    bad = [r.name for r in robots if not r.lyapunov_nonincreasing and r.name not in nf]
-    claims["lyapunov"] = {
-        "pass": not bad and not nf, "robots_failing": bad + nf, "nonfinite": nf,
-        "text": "Theorem 1: every |e_i| = | |q_i - C|^2 - l^2 | never increased"
-                + (f" (increased for {', '.join(bad)})" if bad else "") + why(nf, "|e_i|"),
-    }
-    if has_obs:
-        nf = not_finite(lambda r: True)
-        bad = [r.name for r in robots if r.side_changes and r.name not in nf]
-        claims["side_of_line"] = {
+    if applies or while_inactive:
+        scope = ""
+        if hold is not None:
+            scope += " beyond the zero-order hold's second-order term"
+        if while_inactive:
+            total = int(acted.sum() + braked.sum())
+            scope += (f", while its safety filter is inactive (the filter acted on {total} of "
+                      f"{status.size} robot-steps; the law is not tangential there)")
+        nf = not_finite(lambda r: r.lyapunov_finite)
+        bad = [r.name for r in robots if not r.lyapunov_nonincreasing and r.name not in nf]
+        claims["lyapunov"] = {
             "pass": not bad and not nf, "robots_failing": bad + nf, "nonfinite": nf,
-            "text": "Corollary 1: every robot stayed on its side of the line through C and O"
-                    + (f" (crossed: {', '.join(bad)})" if bad else "") + why(nf, "the side of the line"),
+            "text": "Theorem 1: every |e_i| = | |q_i - C|^2 - l^2 | never increased" + scope
+                    + (f" (increased for {', '.join(bad)})" if bad else "") + why(nf, "|e_i|"),
         }
-    return Report(robots=tuple(robots), claims=claims)
+    else:
+        reasons = {"safety": "the safety filter is on and its status is unknown",
+                   "target": "the target moves and its velocity is not fed forward"}
+        not_claimed["lyapunov"] = "Theorem 1 not claimed: " + "; ".join(reasons.get(b, b) for b in breaking)
+    if has_obs:
+        reasons = []
+        if law.spacing.active:
+            reasons.append("the spacing term (k_s > 0) moves robots around C by design")
+        if law.safety.active:
+            reasons.append("the safety filter may push robots across")
+        if moving or law.motion.moving:
+            reasons.append("the target moves, and the line through C and O with it")
+        if reasons:
+            not_claimed["side_of_line"] = "Corollary 1 not claimed: " + "; ".join(reasons)
+        else:
+            nf = not_finite(lambda r: True)
+            bad = [r.name for r in robots if r.side_changes and r.name not in nf]
+            claims["side_of_line"] = {
+                "pass": not bad and not nf, "robots_failing": bad + nf, "nonfinite": nf,
+                "text": "Corollary 1: every robot stayed on its side of the line through C and O"
+                        + (f" (crossed: {', '.join(bad)})" if bad else "") + why(nf, "the side of the line"),
+            }
+    if min_separation > 0 and n >= 2:
+        nf = not_finite(lambda r: math.isfinite(r.min_separation))
+        ok = [r for r in robots if r.name not in nf]
+        worst = min(ok, key=lambda r: r.min_separation) if ok else None
+        worst_text = (f"closest {worst.min_separation:.4f} m, {worst.name} and {worst.nearest}" if worst
+                      else "no finite separation")
+        claims["min_separation"] = {
+            "pass": bool(not nf and worst.min_separation >= min_separation),
+            "bound": min_separation, "worst": worst.min_separation if worst else None,
+            "robots": [worst.name, worst.nearest] if worst else [], "nonfinite": nf,
+            "text": f"separation: every pair of control points stayed at least {min_separation:.3f} m apart "
+                    f"({worst_text})" + why(nf, "the separation"),
+        }
+    if law.spacing.active and n >= 2:
+        nf = [r.name for r in robots if r.nonfinite_at is not None]
+        dev = max(abs(g - even) for g in final_gaps)
+        finite = all(math.isfinite(g) for g in final_gaps)
+        claims["spacing"] = {
+            "pass": bool(not nf and finite and dev <= spacing_tolerance),
+            "tolerance": spacing_tolerance, "worst": dev if finite else None,
+            "gaps": [g if math.isfinite(g) else None for g in final_gaps], "nonfinite": nf,
+            "text": f"spacing: every final angular gap within {spacing_tolerance:g} deg of {even:.2f} deg "
+                    f"(gaps {min(final_gaps):.2f} to {max(final_gaps):.2f} deg)" + why(nf, "the angular gaps"),
+        }
+    return Report(robots=tuple(robots), claims=claims, not_claimed=not_claimed, final_gaps=final_gaps,
+                  spacing_time=spacing_time, spacing_tolerance=spacing_tolerance, filter_on=law.safety.active)
+
+
+def filter_status_of(times: np.ndarray, poses: np.ndarray, law: LawParams, control_rate: float | None = None,
+                     q0: np.ndarray | None = None) -> np.ndarray:
+    """The safety filter's status ``(T, n)`` at each sample of ``poses (T, n, 3)``: the law
+    computed again on those poses, every robot seeing every other, the target where its
+    path is at ``times`` (snapped to the control instants ``k / control_rate`` when the
+    samples are those, as in lock-step and headless).  Exact for lock-step runs (the
+    agents computed on exactly these poses); an estimate in real time."""
+    from .simulation import step_time
+
+    poses = np.asarray(poses, dtype=float)
+    T, n = poses.shape[:2]
+    out = np.zeros((T, n), dtype=np.int8)
+    if not law.safety.active or T == 0:
+        return out
+    q0 = control_point(poses[0], law.control_point_offset) if q0 is None else q0
+    sign = side_sign(q0, law.target, law.obstacle_centers)
+    t = np.asarray(times, dtype=float)
+    if control_rate:
+        k = np.round(t * control_rate)
+        if np.all(np.abs(t * control_rate - k) < 1e-6):
+            t = np.array([step_time(int(x), control_rate) for x in k])
+    for s in range(T):
+        if law.motion.moving:
+            C, C_dot = law.target_state(t[s])
+            out[s] = control_status(poses[s], sign, law, C, C_dot)[2]
+        else:
+            out[s] = control_status(poses[s], sign, law)[2]
+    return out
 
 
 def score_poses(times: np.ndarray, poses: np.ndarray, names, scenario) -> Report:
@@ -252,5 +490,19 @@ def score_poses(times: np.ndarray, poses: np.ndarray, names, scenario) -> Report
     headless, at ``odom_rate`` in real time), which is also what a recording holds, so a
     live run and its recording give the same numbers."""
     poses = np.asarray(poses, dtype=float)
-    q = control_point(poses, scenario.law.control_point_offset)
-    return score(times, q, names, scenario.law, scenario.min_clearance, scenario.radius_tolerance)
+    law = scenario.law
+    q = control_point(poses, law.control_point_offset)
+    times = np.asarray(times, dtype=float)
+    targets, speed = None, None
+    if law.motion.moving:
+        targets, C_dot = law.target_state(times)
+        speed = np.hypot(C_dot[:, 0], C_dot[:, 1])
+    hold = hold_allowance(times, poses, law.control_point_offset,
+                          targets if targets is not None else np.broadcast_to(law.target, (len(times), 2)), speed)
+    status = None
+    if law.safety.active:
+        q0 = control_point(scenario.initial_poses, law.control_point_offset)
+        status = filter_status_of(times, poses, law, scenario.control_rate, q0)
+    return score(times, q, names, law, scenario.min_clearance, scenario.radius_tolerance, targets=targets,
+                 min_separation=scenario.shared["claims.min_separation"],
+                 spacing_tolerance=scenario.shared["claims.spacing_tolerance"], filter_status=status, hold=hold)

@@ -10,8 +10,9 @@ parameters (:mod:`formation_ros.nodes.params`) go through that same function, so
 
 Tables, by who reads them:
 
-- :data:`LAW_KEYS` (the law), :data:`RUN_KEYS` (robots, rates, duration, mode, claims):
-  the pure core;
+- :data:`LAW_KEYS` (the law: the paper's :data:`PAPER_KEYS` and one table per term beyond
+  the paper, :data:`SPACING_KEYS`, :data:`SAFETY_KEYS`, :data:`TARGET_MOTION_KEYS`),
+  :data:`RUN_KEYS` (robots, rates, duration, mode, claims): the pure core;
 - :data:`SIMULATOR_KEYS`: the simulated robots (pure: the headless simulation reads them
   too);
 - :data:`NODE_KEYS`, :data:`SIMULATOR_NODE_KEYS`, :data:`RECORDER_KEYS`: settings only the
@@ -23,6 +24,7 @@ naming the field and the reason (DESIGN.md section 2).  No ROS import here.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 from dataclasses import dataclass, replace
@@ -30,10 +32,11 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from .law import LawParams, control_point
+from .law import LawParams, SafetyParams, SpacingParams, TargetMotion, control_point
 
 __all__ = [
     "cmd_timeout_of", "ScenarioError", "Key", "MODES", "INHERIT",
+    "PAPER_KEYS", "SPACING_KEYS", "SAFETY_KEYS", "TARGET_MOTION_KEYS", "AGENT_NODE_KEYS", "target_topics",
     "LAW_KEYS", "RUN_KEYS", "SHARED_KEYS", "SIMULATOR_KEYS", "NODE_KEYS", "SIMULATOR_NODE_KEYS",
     "RECORDER_KEYS", "POSE_KEY", "AGENT_KEYS", "SIMULATOR_NODE_PARAMS", "TOPIC_KEYS", "AGENT_TOPIC_KEYS",
     "SIMULATOR_TOPIC_KEYS", "CMD_VEL_TYPES", "RELIABILITIES", "POSE_SOURCES", "QOS_TOPICS",
@@ -125,7 +128,8 @@ def _at_least_one(x):
     return None if x >= 1 else "must be >= 1"
 
 
-LAW_KEYS: dict[str, Key] = {
+#: The paper's law (eqs. 3, 12, 26, 27, 29) and the saturations.
+PAPER_KEYS: dict[str, Key] = {
     "target": Key("point", None, None, "m", "target C = [x, y], centre of the circle to surround", "finite"),
     "circle_radius": Key("float", None, positive, "m", "radius l of the circle around the target", "> 0"),
     "obstacles.x": Key("float_list", [], None, "m", "x of each obstacle circle's centre O", "finite"),
@@ -142,6 +146,43 @@ LAW_KEYS: dict[str, Key] = {
     "distance_epsilon": Key("float", 1e-6, positive, "m",
                             "lower clamp on the obstacle distance delta (eq. 26)", "> 0"),
 }
+
+#: The ring-gap spacing term (DESIGN.md section 5).
+SPACING_KEYS: dict[str, Key] = {
+    "k_s": Key("float", 0.0, nonnegative, "1/s",
+               "gain of the ring-gap spacing term nu += k_s (g+ - g-); 0: off", ">= 0"),
+}
+
+#: The inter-robot safety filter (DESIGN.md section 5).
+SAFETY_KEYS: dict[str, Key] = {
+    "safety.enabled": Key("bool", False, None, "", "the inter-robot safety filter (a control barrier function)",
+                          "true or false"),
+    "safety.distance": Key("float", 0.0, nonnegative, "m",
+                           "safety distance D kept between control points; < 2 l sin(pi/N)", ">= 0; > 0 when enabled"),
+    "safety.gamma": Key("float", 100.0, positive, "1/(m^4 s)",
+                        "gain gamma of the barrier rows -2 (q_i - q_j).u <= (gamma/2) h^3", "> 0"),
+    "safety.sensing_radius": Key("float", 1.0, positive, "m",
+                                 "robots farther than this give the filter no row", "> safety.distance"),
+    "safety.obstacles": Key("bool", False, None, "", "obstacle rows in the filter too", "true or false"),
+    "safety.obstacle_margin": Key("float", 0.0, nonnegative, "m",
+                                  "obstacle rows keep the control point this far beyond each obstacle circle", ">= 0"),
+}
+
+#: A scripted moving target and its feed-forward (DESIGN.md section 5).
+TARGET_MOTION_KEYS: dict[str, Key] = {
+    "target_motion.velocity": Key("point", [0.0, 0.0], None, "m/s",
+                                  "constant target velocity: C(t) = target + velocity t", "finite, |.| < the limits"),
+    "target_motion.times": Key("float_list", [], None, "s",
+                               "waypoint times: C is piecewise linear from target through (x, y) reached at these "
+                               "times, then stays", "increasing, > 0"),
+    "target_motion.x": Key("float_list", [], None, "m", "x of each waypoint", "finite, one per time"),
+    "target_motion.y": Key("float_list", [], None, "m", "y of each waypoint", "finite, one per time"),
+    "target_motion.feed_forward": Key("bool", True, None, "",
+                                      "add the target velocity C_dot to the command (only the feedback saturated)",
+                                      "true or false"),
+}
+
+LAW_KEYS: dict[str, Key] = {**PAPER_KEYS, **SPACING_KEYS, **SAFETY_KEYS, **TARGET_MOTION_KEYS}
 
 RUN_KEYS: dict[str, Key] = {
     "control_rate": Key("float", 50.0, positive, "Hz", "rate at which agents compute commands", "> 0"),
@@ -163,6 +204,11 @@ RUN_KEYS: dict[str, Key] = {
                                 "clearance to every obstacle circle a run must keep (paper: 0.20)", ">= 0"),
     "claims.radius_tolerance": Key("float", 1e-3, positive, "m",
                                    "a robot has converged once its radius error stays below this", "> 0"),
+    "claims.min_separation": Key("float", 0.0, nonnegative, "m",
+                                 "every pair of control points must stay at least this far apart; 0: no claim",
+                                 ">= 0"),
+    "claims.spacing_tolerance": Key("float", 1.0, positive, "deg",
+                                    "with k_s > 0: every final angular gap within this of 360/N", "> 0"),
 }
 
 #: ROS-only settings of the shared section.
@@ -174,6 +220,10 @@ NODE_KEYS: dict[str, Key] = {
 def _topic_name(x):
     return None if re.fullmatch(r"[A-Za-z0-9_/{}~]+", x) and x.strip("/") else \
         "must be a ROS topic name (letters, digits, _ and /; {robot} for the robot's name)"
+
+
+def _topic_name_or_empty(x):
+    return None if not x else _topic_name(x)
 
 
 def _qos_keys(topic: str, what: str, depth: int = 10, why: str = "") -> dict[str, Key]:
@@ -209,8 +259,24 @@ TOPIC_KEYS: dict[str, Key] = {
                             "(its namespace); a relative name is in that namespace", "a topic name"),
 }
 
+#: ROS-only settings of the agents (shared section): where the other robots and a live
+#: target come from.
+AGENT_NODE_KEYS: dict[str, Key] = {
+    "neighbour_timeout": Key("float", 1.0, positive, "s",
+                             "a robot whose odometry has not arrived for this long is dropped from the neighbour "
+                             "set (named), until it arrives again; lock-step: waited for at most this long per step",
+                             "> 0"),
+    "target_pose_topic": Key("string", "", _topic_name_or_empty, "",
+                             "geometry_msgs/PoseStamped of the target, followed live (default /target/pose when "
+                             "the scenario's target moves; empty: the parameter target)", "a topic name or empty"),
+    "target_twist_topic": Key("string", "", _topic_name_or_empty, "",
+                              "geometry_msgs/TwistStamped of the target's velocity, fed forward (default "
+                              "/target/twist when the target moves; empty with a pose topic: from the poses)",
+                              "a topic name or empty"),
+}
+
 #: The shared section (``/**``) of a scenario file.
-SHARED_KEYS: dict[str, Key] = {**LAW_KEYS, **RUN_KEYS, **NODE_KEYS, **TOPIC_KEYS}
+SHARED_KEYS: dict[str, Key] = {**LAW_KEYS, **RUN_KEYS, **NODE_KEYS, **TOPIC_KEYS, **AGENT_NODE_KEYS}
 
 POSE_KEY = Key("pose", None, None, "m, m, rad", "start pose [x, y, theta] of each robot in robots", "finite")
 
@@ -265,15 +331,30 @@ RECORDER_KEYS: dict[str, Key] = {
     "compression": Key("string", "zstd", _compression, "", "chunk compression", "zstd, lz4 or none"),
 }
 
-#: What an agent node declares and may change live: the law, its own timing, and the
-#: odom -> world transform of its robot (one per robot, so not a scenario file key).
+#: What an agent node declares and may change live: the law, its own timing, the
+#: odom -> world transform of its robot (one per robot, so not a scenario file key), the
+#: robot list (whose poses it listens to for the spacing and safety terms; optional
+#: here) and :data:`AGENT_NODE_KEYS`.
 AGENT_KEYS: dict[str, Key] = {
     **LAW_KEYS,
     **{k: RUN_KEYS[k] for k in ("control_rate", "odom_timeout", "max_pose_age", "delay_compensation", "mode")},
     "odom_origin": Key("pose", [0.0, 0.0, 0.0], None, "m, m, rad",
                        "the robot's pose in the world frame where its odometry reads (0, 0, 0), i.e. its "
                        "start pose: the odom -> world transform (pose_source odom)", "finite"),
+    "robots": dataclasses.replace(RUN_KEYS["robots"], default=[], refuse=None), **AGENT_NODE_KEYS,
 }
+
+def target_topics(values: Mapping[str, Any]) -> tuple[str, str]:
+    """``(pose topic, twist topic)`` of a live target for validated values: the keys, or
+    ``/target/pose`` and ``/target/twist`` when the scenario's target moves; ``("", "")``
+    for a fixed target."""
+    pose, twist = values.get("target_pose_topic", ""), values.get("target_twist_topic", "")
+    moving = bool(values.get("target_motion.times")) or tuple(values.get("target_motion.velocity", (0.0, 0.0))) \
+        != (0.0, 0.0)
+    if moving and not pose:
+        pose, twist = "/target/pose", twist or "/target/twist"
+    return pose, twist
+
 
 #: What an agent node declares read-only (its topics are made once).
 AGENT_TOPIC_KEYS: dict[str, Key] = dict(TOPIC_KEYS)
@@ -288,6 +369,10 @@ SIMULATOR_TOPIC_KEYS: dict[str, Key] = {
 SIMULATOR_NODE_PARAMS: dict[str, Key] = {
     **{k: RUN_KEYS[k] for k in ("robots", "control_rate", "duration", "mode")},
     **{k: LAW_KEYS[k] for k in ("obstacles.x", "obstacles.y", "obstacles.radius", "control_point_offset")},
+    # the target's path: the simulator publishes the target when it moves
+    "target": dataclasses.replace(LAW_KEYS["target"], default=[0.0, 0.0]),
+    **{k: LAW_KEYS[k] for k in ("u_max", "v_max", "w_max")}, **TARGET_MOTION_KEYS,
+    **{k: AGENT_NODE_KEYS[k] for k in ("target_pose_topic", "target_twist_topic")},
     **{k: v for k, v in SIMULATOR_KEYS.items() if "<" not in k},
     # a node gets the shared section's v_max/w_max unless its own section sets them
     **{k: replace(SIMULATOR_KEYS[k], default=LAW_KEYS[k].default) for k in ("v_max", "w_max")},
@@ -505,7 +590,124 @@ def rule_poses(v, where) -> None:
                     f"control point starts inside obstacle {j} ({dist:.6g} m from its centre, radius {rad:g} m)")
 
 
+def rule_start_separation(v, where) -> None:
+    """With the safety filter, robots start at least D apart (and, with obstacle rows,
+    beyond each obstacle's margin): otherwise the filter is infeasible from the start."""
+    if not v["safety.enabled"]:
+        return
+    names = v["robots"]
+    if not all(f"initial_poses.{r}" in v for r in names):
+        return  # rule_poses names the missing one
+    poses = np.array([v[f"initial_poses.{r}"] for r in names], dtype=float).reshape(-1, 3)
+    q0 = control_point(poses, v["control_point_offset"])
+    D = v["safety.distance"]
+    for i in range(len(names)):
+        for j in range(i + 1, len(names)):
+            dist = float(np.hypot(*(q0[i] - q0[j])))
+            if dist < D:
+                raise ScenarioError(
+                    where(f"initial_poses.{names[j]}"),
+                    f"control point starts {dist:.6g} m from {names[i]}'s, closer than safety.distance {D:g} m")
+    if v["safety.obstacles"]:
+        m = v["safety.obstacle_margin"]
+        for i, name in enumerate(names):
+            for j, (x, y, rad) in enumerate(zip(v["obstacles.x"], v["obstacles.y"], v["obstacles.radius"])):
+                dist = float(np.hypot(q0[i, 0] - x, q0[i, 1] - y))
+                if dist <= rad + m:
+                    raise ScenarioError(
+                        where(f"initial_poses.{name}"),
+                        f"control point starts within safety.obstacle_margin {m:g} m of obstacle {j}")
+
+
+def rule_safety(v, where) -> None:
+    """The filter's distance: > 0, below the sensing radius, and small enough for N robots
+    to fit on the circle (``D < 2 l sin(pi/N)``); obstacle rows must leave the circle free."""
+    if not v["safety.enabled"]:
+        return
+    D, R = v["safety.distance"], v["safety.sensing_radius"]
+    if not D > 0:
+        raise ScenarioError("safety.distance", f"must be > 0 when safety.enabled (got {D:g})")
+    if not R > D:
+        raise ScenarioError("safety.sensing_radius", f"must be > safety.distance {D:g} m (got {R:g})")
+    n, l = len(v["robots"]), v["circle_radius"]
+    if n >= 2:
+        room = 2.0 * l * math.sin(math.pi / n)
+        if D >= room:
+            raise ScenarioError(
+                "safety.distance",
+                f"{n} robots cannot keep {D:g} m apart on the circle: needs D < 2 l sin(pi/N) = {room:.6g} m")
+    if v["safety.obstacles"]:
+        target, m = v["target"], v["safety.obstacle_margin"]
+        for j, (x, y, r) in enumerate(zip(v["obstacles.x"], v["obstacles.y"], v["obstacles.radius"])):
+            gap = float(np.hypot(x - target[0], y - target[1])) - r - m
+            if gap <= l:
+                raise ScenarioError(
+                    "safety.obstacle_margin",
+                    f"obstacle {j} with the margin reaches the target circle (|O - C| - r - margin = {gap:.6g} m "
+                    f"<= circle_radius {l:g} m)")
+
+
+def motion_of(v) -> TargetMotion:
+    return TargetMotion(velocity=tuple(v["target_motion.velocity"]), times=tuple(v["target_motion.times"]),
+                        points=tuple(zip(v["target_motion.x"], v["target_motion.y"])),
+                        feed_forward=v["target_motion.feed_forward"])
+
+
+def rule_target_motion(v, where) -> None:
+    """A path is a velocity or waypoints (not both), with increasing times, and never faster
+    than the robots can follow: ``|C_dot| < min(u_max, v_max, |d| w_max)``."""
+    t, x, y = v["target_motion.times"], v["target_motion.x"], v["target_motion.y"]
+    if not len(t) == len(x) == len(y):
+        raise ScenarioError("target_motion", f"times, x and y must have the same length "
+                                             f"(got {len(t)}, {len(x)}, {len(y)})")
+    if t and tuple(v["target_motion.velocity"]) != (0.0, 0.0):
+        raise ScenarioError("target_motion", "give a velocity or waypoints (times, x, y), not both")
+    prev = 0.0
+    for k, tk in enumerate(t):
+        if not tk > prev:
+            raise ScenarioError(f"target_motion.times[{k}]",
+                                f"must be > {'0' if k == 0 else 'the time before'} (got {tk:g})")
+        prev = tk
+    limit = min(v["u_max"], v["v_max"], abs(v["control_point_offset"]) * v["w_max"])
+    _, _, vel = motion_of(v).segments(v["target"])
+    for k, (vx, vy) in enumerate(vel):
+        speed = math.hypot(vx, vy)
+        if speed >= limit:
+            field = "target_motion.velocity" if not t else f"target_motion.times[{k}]"
+            raise ScenarioError(field, f"the target moves at {speed:.6g} m/s, not below what the robots can "
+                                       f"follow: min(u_max, v_max, abs(d) w_max) = {limit:.6g} m/s")
+
+
+def rule_target_path_clear(v, where) -> None:
+    """A moving target's circle never reaches an obstacle circle during the run (with the
+    safety filter's obstacle rows: the circle inflated by their margin)."""
+    motion = motion_of(v)
+    if not motion.moving:
+        return
+    l = v["circle_radius"]
+    margin = v["safety.obstacle_margin"] if v["safety.enabled"] and v["safety.obstacles"] else 0.0
+    tk, pk, vk = motion.segments(v["target"])
+    ends = np.append(tk[1:], max(v["duration"], tk[-1]))
+    for j, (x, y, r) in enumerate(zip(v["obstacles.x"], v["obstacles.y"], v["obstacles.radius"])):
+        o = np.array([x, y])
+        for k in range(len(tk)):
+            span = max(0.0, min(ends[k], v["duration"]) - tk[k])
+            a, b = pk[k], pk[k] + span * vk[k]
+            ab = b - a
+            s = 0.0 if not ab.any() else float(np.clip(np.dot(o - a, ab) / np.dot(ab, ab), 0.0, 1.0))
+            gap = float(np.hypot(*(a + s * ab - o))) - r - margin
+            if gap <= l:
+                what = "obstacle circle" if not margin else "obstacle circle with safety.obstacle_margin"
+                raise ScenarioError(
+                    f"obstacles[{j}]",
+                    f"the moving target's circle reaches the {what} at t = "
+                    f"{tk[k] + s * span:.3g} s (|O - C| - r{' - margin' if margin else ''} = {gap:.6g} m "
+                    f"<= circle_radius {l:g} m)")
+
+
 _OBSTACLES = ("obstacles.x", "obstacles.y", "obstacles.radius")
+_SAFETY = tuple(SAFETY_KEYS)
+_MOTION = tuple(TARGET_MOTION_KEYS)
 #: ``(fields it needs, rule)``, in the order they are applied.
 RULES: tuple[tuple[tuple[str, ...], Callable], ...] = (
     (_OBSTACLES, rule_obstacles),
@@ -514,7 +716,12 @@ RULES: tuple[tuple[tuple[str, ...], Callable], ...] = (
     (("duration", "control_rate"), rule_control_steps),
     (("simulation_rate", "control_rate"), rule_substeps),
     (("odom_rate", "simulation_rate"), rule_odom_rate),
-    (_OBSTACLES + ("robots", "control_point_offset"), rule_poses),
+    # the start poses: where the simulated robots' table is (an agent knows robots, not poses)
+    (_OBSTACLES + ("robots", "control_point_offset", "simulation_rate"), rule_poses),
+    (_SAFETY + _OBSTACLES + ("robots", "circle_radius", "target"), rule_safety),
+    (_SAFETY + _OBSTACLES + ("robots", "control_point_offset", "simulation_rate"), rule_start_separation),
+    (_MOTION + ("target", "u_max", "v_max", "w_max", "control_point_offset"), rule_target_motion),
+    (_MOTION + _OBSTACLES + _SAFETY + ("target", "circle_radius", "duration"), rule_target_path_clear),
 )
 
 
@@ -554,4 +761,9 @@ def law_from_valid(v: Mapping[str, Any]) -> LawParams:
         obstacle_radii=np.array(v["obstacles.radius"], dtype=float),
         k_a=v["k_a"], k_nu=v["k_nu"], control_point_offset=v["control_point_offset"],
         u_max=v["u_max"], v_max=v["v_max"], w_max=v["w_max"], distance_epsilon=v["distance_epsilon"],
+        spacing=SpacingParams(k_s=v["k_s"]),
+        safety=SafetyParams(enabled=v["safety.enabled"], distance=v["safety.distance"], gamma=v["safety.gamma"],
+                            sensing_radius=v["safety.sensing_radius"], obstacles=v["safety.obstacles"],
+                            obstacle_margin=v["safety.obstacle_margin"]),
+        motion=motion_of(v),
     )

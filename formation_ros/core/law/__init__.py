@@ -21,19 +21,42 @@ With several obstacles the regulator sums one paper term per obstacle; for one
 obstacle it is the paper's eq. 29.  The tangential term never changes ``|q - C|``,
 so Theorem 1 holds for any number of obstacles.
 
+Beyond the paper (DESIGN.md section 5), each off by default: the ring-gap spacing term
+(:mod:`.spacing`), the inter-robot safety filter (:mod:`.safety`, with :mod:`.neighbours`)
+and the moving target's feed-forward (:mod:`.feedforward`).
+
 One module per piece: :mod:`.geometry` (eqs. 2, 3, 13), :mod:`.attractive` (eq. 12),
-:mod:`.regulator` (eqs. 26, 29), :mod:`.saturation`, :mod:`.params` (:class:`LawParams`)
-and :mod:`.pipeline`, which chains them (eq. 27) for n agents and for one.
+:mod:`.regulator` (eqs. 26, 29), :mod:`.spacing`, :mod:`.safety`, :mod:`.feedforward`,
+:mod:`.saturation`, :mod:`.params` (:class:`LawParams` and one block per new term) and
+:mod:`.pipeline`, which chains them, one slot per term (:data:`TERMS`), for n agents
+and for one.
 """
 from .attractive import attractive_term
 from .geometry import control_point, perp, radius_error, unicycle_mapping
-from .params import LawParams
-from .pipeline import command, control, control_one
+from .params import LawParams, SafetyParams, SpacingParams, TargetMotion
+from .pipeline import (
+    ACTIVE, INACTIVE, INFEASIBLE, TERMS, Term, active_terms, command, control, control_one, control_one_status,
+    control_status, theorem_1_applies,
+)
 from .regulator import obstacle_distance, paper_side_sign, regulator, side_sign
 from .saturation import saturate_planar, saturate_unicycle
+from .spacing import ring_gaps
 
 __all__ = [
     "LawParams",
+    "SpacingParams",
+    "SafetyParams",
+    "TargetMotion",
+    "Term",
+    "TERMS",
+    "active_terms",
+    "theorem_1_applies",
+    "control_status",
+    "control_one_status",
+    "ring_gaps",
+    "INACTIVE",
+    "ACTIVE",
+    "INFEASIBLE",
     "control_point",
     "unicycle_mapping",
     "radius_error",

@@ -41,7 +41,8 @@ from .core.scenario import Scenario
 from .core.stamps import stamp_ns
 from .core.schema import ScenarioError, path_problem
 
-__all__ = ["RunResult", "RunError", "RunOptions", "NodeSpec", "plan_nodes", "resolve_domain", "env_domain",
+__all__ = ["RunResult", "RunError", "RunOptions", "NodeSpec", "plan_nodes", "odom_listeners", "resolve_domain",
+           "env_domain",
            "run_in_process", "run_processes", "executable", "command_line", "PIP_PREFIX", "preflight",
            "Interrupted", "MAX_ROBOTS", "check_domain"]
 
@@ -176,8 +177,18 @@ class NodeSpec:
 RELAY_PREFIX = "/net"
 
 
+def odom_listeners(scenario: Scenario, shared_feed: bool) -> int:
+    """Subscriptions each robot's odometry has once every agent is up: its own agent, and
+    with the spacing term or the safety filter on the other agents too (one shared
+    subscription per process with ``shared_feed``, else one per other agent)."""
+    law = scenario.law
+    if not (law.spacing.active or law.safety.active) or len(scenario.names) < 2:
+        return 1
+    return 2 if shared_feed else len(scenario.names)
+
+
 def plan_nodes(scenario: Scenario, mode: str, bag: str | None = None, simulator: bool = True,
-               options: RunOptions | None = None) -> list[NodeSpec]:
+               options: RunOptions | None = None, shared_feed: bool = False) -> list[NodeSpec]:
     """The nodes of a run, in start order: the recorder (first, so that the simulator can
     wait for it), the relay (``options`` with a latency or a loss), one agent per robot,
     the simulator.  Their parameters are the scenario file's plus these overrides.  What
@@ -185,7 +196,8 @@ def plan_nodes(scenario: Scenario, mode: str, bag: str | None = None, simulator:
 
     ``simulator=False`` is a run on real robots: no simulator; each robot stands at its
     ``initial_poses`` entry when its driver starts, so with ``pose_source: odom`` its agent
-    gets that pose as ``odom_origin`` (its odometry starts at (0, 0, 0) there)."""
+    gets that pose as ``odom_origin`` (its odometry starts at (0, 0, 0) there).
+    ``shared_feed``: the agents share one subscription per topic (all in one process)."""
     if not simulator and mode == "lockstep":
         raise ScenarioError("mode", "real robots (no simulator) run in realtime, not lockstep")
     opts = options or RunOptions()
@@ -207,9 +219,12 @@ def plan_nodes(scenario: Scenario, mode: str, bag: str | None = None, simulator:
                   if opts.relayed else {})
         nodes.append(NodeSpec("agent", f"/{name}", agent, remaps))
     if simulator:
+        listeners = odom_listeners(scenario, shared_feed)
         sim = {"mode": mode}
+        if listeners > 1:  # start once every agent listens to every robot it uses
+            sim.update(min_odom_subscribers=listeners)
         if bag is not None:  # start once the recorder has matched everything, and it the simulator
-            sim.update(min_odom_subscribers=2, wait_for_recorder=True)
+            sim.update(min_odom_subscribers=listeners + 1, wait_for_recorder=True)
         if opts.allow_missing_agents:
             sim["allow_missing_agents"] = True
         nodes.append(NodeSpec("simulator", parameters=sim))
@@ -325,12 +340,14 @@ def run_in_process(scenario: Scenario, options: RunOptions | None = None,
         try:
             level = getattr(LoggingSeverity, opts.log_level.upper())
             sim, agents, recorder = None, [], None
-            specs = plan_nodes(scenario, mode, opts.bag, options=opts)
+            specs = plan_nodes(scenario, mode, opts.bag, options=opts, shared_feed=True)
             for k, spec in enumerate(specs):
                 if caught:
                     raise Interrupted(caught[0])
                 values = {**_file_values(scenario, spec.executable), **spec.parameters}
                 kwargs = {}
+                if spec.executable == "agent" and agents:  # one subscription per topic for all agents
+                    kwargs = dict(feed=agents[0].feed)
                 if spec.executable == "recorder":
                     values = {**scenario.recorder, "robots": list(scenario.names),
                               "cmd_vel_type": scenario.shared["cmd_vel_type"], **spec.parameters}

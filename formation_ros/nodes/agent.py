@@ -11,8 +11,13 @@ In the robot's namespace (e.g. ``/robot_0``):
   twist_stamped``: ``linear.x`` = v [m/s], ``angular.z`` = w [rad/s]) and ``pose``
   (geometry_msgs/PoseStamped of the control point q, heading theta, in the world frame).
 
-It needs nothing but its own pose and the target/obstacle parameters.  The QoS of each
-topic is a parameter (``qos.<topic>.*``, see :func:`~formation_ros.nodes.interfaces.topic_qos`).
+The paper's law needs nothing but its own pose and the target/obstacle parameters.  With
+the spacing term or the safety filter on, it also listens to the other robots' poses
+from the same source as its own (their ``odom``, or their ``world_pose_topic``), for
+every robot of ``robots``, and with a live target to its pose and velocity topics
+(:mod:`.neighbours`); a source silent for ``neighbour_timeout`` is dropped from the
+neighbour set, named in a warning, until it comes back.  The QoS of each topic is a
+parameter (``qos.<topic>.*``, see :func:`~formation_ros.nodes.interfaces.topic_qos`).
 
 A pose message is ignored and counted when a field is not finite (``dropped``), when its
 stamp is older than the newest one seen (``out_of_order``), or, in real time, when its
@@ -29,8 +34,10 @@ Modes (parameter ``mode``):
   the command will act (the way back taken as long as the way here), from the commands
   sent (:mod:`formation_ros.core.prediction`); a pose older than ``max_pose_age`` gives a
   zero command and a warning instead.
-- ``lockstep``: it answers each new pose message (by stamp) with one command, at
-  once; time is the simulator's ``/clock`` (``use_sim_time``).
+- ``lockstep``: it answers each new pose message (by stamp) with one command, as soon
+  as it holds that step's pose of every robot it uses (and the target's); time is the
+  simulator's ``/clock`` (``use_sim_time``).  It waits at most ``neighbour_timeout``
+  (wall time) for the others, then computes without the missing ones and names them.
 
 When it stops (Ctrl-C, SIGTERM, an error after start) it publishes a zero command first
 (:meth:`AgentNode.stop_robot`), so a real robot does not keep driving on the last one.
@@ -45,15 +52,18 @@ import time
 import numpy as np
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
 from ..core.frames import compose, is_identity
-from ..core.law import control_one, control_point, side_sign
+from ..core.law import INFEASIBLE, control_one_status, control_point, side_sign
+from ..core.lockstep import NeighbourBook
 from ..core.prediction import CommandLog, predict
-from ..core.schema import AGENT_KEYS, AGENT_TOPIC_KEYS, ScenarioError, law_from_valid
+from ..core.schema import AGENT_KEYS, AGENT_TOPIC_KEYS, ScenarioError, law_from_valid, target_topics
 from ..core.unicycle import planar_pose, yaw_to_quaternion
 from .graph import PublisherWatch
 from .interfaces import CmdVel, odom_pose, stamp_ns, topic_qos
+from .neighbours import TARGET, TARGET_VELOCITY, PoseFeed
 from .params import LiveParameters, load_parameters
 from .process import quiet_at_shutdown
 
@@ -70,9 +80,11 @@ def world_pose_topic(template: str, robot: str) -> str:
 
 class AgentNode(Node):
     """The agent of one robot.  Construct with the usual :class:`rclpy.node.Node` keywords
-    (``context``, ``namespace``, ``cli_args``, ``parameter_overrides``)."""
+    (``context``, ``namespace``, ``cli_args``, ``parameter_overrides``); ``feed``, a
+    :class:`~formation_ros.nodes.neighbours.PoseFeed` shared with the other agents of
+    the process (default: its own, on this node)."""
 
-    def __init__(self, node_name: str = "agent", **kwargs):
+    def __init__(self, node_name: str = "agent", feed: PoseFeed | None = None, **kwargs):
         super().__init__(node_name, **kwargs)
         values = load_parameters(self, AGENT_KEYS)  # raises ScenarioError with the field
         topics = load_parameters(self, AGENT_TOPIC_KEYS, read_only=True)  # topics are made once
@@ -88,6 +100,22 @@ class AgentNode(Node):
         self.odom_origin = values["odom_origin"]
         self.robot = self.get_namespace().strip("/").split("/")[-1]
         self.pose_source = topics["pose_source"]
+        self.filter_acted = self.filter_infeasible = 0  # safety filter: steps it changed the command / braked
+        self.neighbour_events: list[tuple[str, str]] = []  # ("dropped" | "back", source), in order
+        self._pending = None  # lockstep: stamp (ns) of the step waiting for the others
+        self._need: set[str] = set()  # lockstep: the sources that step still waits for
+        self._wait_since = 0.0
+        self._overdue_since = None  # lockstep: when the wait was first seen overdue
+        self._target_hist: list = []  # the last two (stamp_ns, (x, y)): velocity without a twist topic
+        self.neighbour_stale = 0  # realtime: other robots' poses not used, stamped more than odom_timeout ago
+        self._next_stale_check = 0.0  # realtime: monotonic time of the next neighbour staleness check
+        if feed is None:  # the others' poses from the same source as its own, with the same QoS
+            source = topics["pose_source"]
+            qos = topic_qos({**topics, "mode": self.mode}, "odom" if source == "odom" else "world_pose", "sub")
+            feed = PoseFeed(self, qos, source, topics["world_pose_topic"])
+        self.feed = feed
+        self.book = NeighbourBook([], values["neighbour_timeout"], self.feed.latest)
+        self._configure_sources(values)
 
         self.pose = None  # latest (x, y, theta) in the world frame (m, m, rad)
         self.sign = None  # side sign per obstacle, fixed from the first control point
@@ -127,7 +155,90 @@ class AgentNode(Node):
         self.publisher_watch = PublisherWatch(self, [self.pose_sub.topic_name, self.cmd_pub.topic_name])
         self.timer = None
         self._start_timer(values["control_rate"])
+        # lock-step: wall-clock checks while a step waits for the others (made at the first wait)
+        self._watchdog_timer = None
         self.parameters = LiveParameters(self, AGENT_KEYS, values, self._apply_parameters)
+
+    # -- the other sources: robots and a live target ------------------------------------
+    def _configure_sources(self, values: dict) -> None:
+        """Which robots and target topics this agent listens to, from validated values."""
+        robots = list(values["robots"])
+        self.index = robots.index(self.robot) if self.robot in robots else len(robots)
+        needs_others = self.law.spacing.active or self.law.safety.active
+        self.others = [r for r in robots if r != self.robot] if needs_others else []
+        self.robot_index = {r: i for i, r in enumerate(robots)}
+        self._other_index = [(r, self.robot_index[r]) for r in self.others]
+        self.target_pose_topic, self.target_twist_topic = target_topics(values)
+        sources = list(self.others)
+        if self.target_pose_topic:
+            sources.append(TARGET)
+        if self.target_twist_topic:
+            sources.append(TARGET_VELOCITY)
+        self.feed.want(self.others, self.target_pose_topic, self.target_twist_topic, self.law.control_point_offset)
+        if set(sources) != set(self.book.names):
+            dropped = self.book.dropped
+            self.book = NeighbourBook(sources, values["neighbour_timeout"], self.feed.latest)
+            self.book.dropped = {k: v for k, v in dropped.items() if k in sources}
+        self.book.timeout = values["neighbour_timeout"]
+        if needs_others and not self.others:
+            self.get_logger().warning("spacing or safety filter on, but robots lists no other robot: "
+                                      "they see no neighbour")
+        if needs_others and self.feed.pose_source == "odom" and not is_identity(values["odom_origin"]):
+            self.get_logger().warning(
+                "the other robots' odometry is taken as their pose in the world frame, but this robot's starts at "
+                "odom_origin: give every robot a world-frame pose source (pose_source: world_pose) for the spacing "
+                "and safety terms", once=True)
+
+    def _on_source(self, source: str, stamp: int) -> None:
+        """A new sample from the feed: in lock-step, it may complete the awaited step."""
+        if self._pending is not None and stamp == self._pending and source in self._need:
+            self._need.discard(source)
+            if not self._need:
+                self._step()
+
+    def _watchdog(self) -> None:
+        """Lock-step: stop waiting for silent sources after neighbour_timeout (wall time).
+
+        Overdue twice in a row, 20 ms apart: a process that was not scheduled for a while
+        handles its queued messages before the next check, so a stall is not a silence."""
+        if self._pending is None:
+            self._watchdog_timer.cancel()
+            self.feed.listeners.pop(self, None)
+            return
+        now = time.monotonic()
+        if now - self._wait_since <= self.book.timeout:
+            self._overdue_since = None
+            return
+        if self._overdue_since is None:
+            self._overdue_since = now
+            return
+        late = self.book.overdue(self._pending, self._wait_since, now)
+        self._overdue_since = None
+        if late:
+            self.neighbour_events.extend(("dropped", n) for n in late)
+            self.get_logger().warning(
+                f"no {', '.join(self._source_name(s) for s in late)} for the step at t = {self._pending * 1e-9:.3f} s "
+                f"within neighbour_timeout "
+                f"{self.book.timeout:g} s: dropped from the neighbour set until it arrives again")
+        self._need.clear()
+        self._step()
+
+    def _rejoined(self) -> None:
+        for name in self.book.rejoined():
+            self.neighbour_events.append(("back", name))
+            self.get_logger().info(f"{self._source_name(name)} is back in the neighbour set")
+
+    @staticmethod
+    def _source_name(source: str) -> str:
+        return {TARGET: "target pose", TARGET_VELOCITY: "target velocity"}.get(source, f"pose of {source}")
+
+    def _step(self) -> None:
+        """Lock-step: compute and publish the awaited step."""
+        self._answered, self._pending = self._pending, None
+        self.feed.listeners.pop(self, None)
+        if self._watchdog_timer is not None and not self._watchdog_timer.is_canceled():
+            self._watchdog_timer.cancel()
+        self.publish_command()
 
     # -- parameters --------------------------------------------------------------
     def _start_timer(self, rate: float) -> None:
@@ -148,6 +259,7 @@ class AgentNode(Node):
         if tuple(new["odom_origin"]) != tuple(self.odom_origin) and self.pose is not None and self._raw is not None:
             self.pose = compose(new["odom_origin"], self._raw)
         self.odom_origin = new["odom_origin"]
+        self._configure_sources(new)
         if geometry_changed and self.pose is not None:
             self.sign = self._side_sign(self.pose)  # new problem: sides from where the robot is now
         if rate_changed:
@@ -228,9 +340,21 @@ class AgentNode(Node):
                 f"first pose from {self.pose_sub.topic_name}: ({pose[0]:.3f} m, {pose[1]:.3f} m, "
                 f"{pose[2]:.3f} rad) in the world frame")
         if self.mode == "lockstep":
-            if stamp != self._answered:
-                self._answered = stamp
-                self.publish_command()
+            if stamp != self._answered and stamp != self._pending:
+                self._rejoined()
+                self._need = set(self.book.missing(stamp))
+                self._pending = stamp
+                self._wait_since = time.monotonic()
+                self._overdue_since = None
+                if not self._need:
+                    self._step()
+                else:  # wait: listen to the feed, watch the clock
+                    self.feed.listeners[self] = self._on_source
+                    if self._watchdog_timer is None:
+                        self._watchdog_timer = self.create_timer(
+                            0.02, self._watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME))
+                    else:
+                        self._watchdog_timer.reset()
             return
         self.last_odom_rx = self.get_clock().now()
         # the link's latency, measured on this message: its stamp against its arrival
@@ -244,6 +368,17 @@ class AgentNode(Node):
     def _on_timer(self) -> None:
         if self.pose is None:
             return
+        mono = time.monotonic()
+        if self.book.names and mono >= self._next_stale_check:  # at most 10 times a second
+            self._next_stale_check = mono + 0.1
+            self.book.start_clock(mono)
+            self._rejoined()
+            late = self.book.stale(mono)
+            if late:
+                self.neighbour_events.extend(("dropped", n) for n in late)
+                self.get_logger().warning(
+                    f"no {', '.join(self._source_name(s) for s in late)} for more than neighbour_timeout "
+                    f"{self.book.timeout:g} s: dropped from the neighbour set until it arrives again")
         now = self.get_clock().now()
         silent = (now - self.last_odom_rx).nanoseconds * 1e-9
         if silent > self.odom_timeout:
@@ -272,11 +407,63 @@ class AgentNode(Node):
         v, w = self.publish_command(pose)
         self.log.add(now_s, v, w)
 
+    def _inputs(self):
+        """``(others, target, target_velocity)`` for the law from the sources in use: the
+        others' control points ``(index, qx, qy)`` sorted by index, and a live target's
+        position and velocity (``None``: the parameter ``target``, no feed-forward)."""
+        dropped = self.book.dropped
+        d = self.law.control_point_offset
+        pairs = self._other_index if not dropped else [(r, j) for r, j in self._other_index if r not in dropped]
+        if self.feed.offset == d:  # the control points, computed once per pose for every agent of the process
+            pts = self.feed.points
+            others = [(j, p[0], p[1], p[2]) for r, j in pairs if (p := pts.get(r)) is not None]
+        else:
+            others = []
+            for r, j in pairs:
+                last = self.feed.latest.get(r)
+                if last is not None:
+                    x, y, th = last[1]
+                    others.append((j, x + d * math.cos(th), y + d * math.sin(th), last[0]))
+        if self.mode == "lockstep":
+            others = [o[:3] for o in others]
+        else:  # real time: like its own, a pose stamped more than odom_timeout ago is not used
+            oldest = self.get_clock().now().nanoseconds - int(self.odom_timeout * 1e9)
+            fresh = [o[:3] for o in others if o[3] >= oldest]
+            self.neighbour_stale += len(others) - len(fresh)
+            others = fresh
+        target = target_velocity = None
+        if self.target_pose_topic:
+            last = self.feed.latest.get(TARGET)
+            if last is not None:
+                target = last[1]
+                if self.target_twist_topic:
+                    vel = self.book.value(TARGET_VELOCITY)
+                    if vel is not None and TARGET_VELOCITY not in dropped:
+                        target_velocity = vel
+                else:  # no velocity topic: from the last two poses
+                    hist = self._target_hist
+                    if not hist or hist[-1][0] != last[0]:
+                        hist.append((last[0], target))
+                        del hist[:-2]
+                    if len(hist) == 2:
+                        (t0, p0), (t1, p1) = hist
+                        target_velocity = ((p1[0] - p0[0]) / ((t1 - t0) * 1e-9), (p1[1] - p0[1]) / ((t1 - t0) * 1e-9))
+                if TARGET in dropped:  # silent: hold the last position, stop feeding forward
+                    target_velocity = None
+        return others, target, target_velocity
+
     def publish_command(self, pose=None) -> tuple[float, float]:
-        """Compute the law on ``pose`` (default: the latest measured one) and publish
-        ``cmd_vel`` and ``pose`` (the measured control point); returns ``(v, w)``."""
+        """Compute the law on ``pose`` (default: the latest measured one) and the others'
+        latest poses, and publish ``cmd_vel`` and ``pose`` (the measured control point);
+        returns ``(v, w)``."""
         x, y, th = self.pose if pose is None else pose
-        v, w, qx, qy = control_one(x, y, th, self.sign, self.law)
+        others, target, target_velocity = self._inputs()
+        v, w, qx, qy, status = control_one_status(x, y, th, self.sign, self.law, self.index, others, target,
+                                                  target_velocity)
+        if status:
+            self.filter_acted += 1
+            if status == INFEASIBLE:
+                self.filter_infeasible += 1
         if pose is not None:
             x, y, th = self.pose
             d = self.law.control_point_offset

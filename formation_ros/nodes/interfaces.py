@@ -39,7 +39,7 @@ from ..core.unicycle import planar_pose, yaw_to_quaternion
 
 __all__ = [
     "topic_qos", "cmd_vel_class", "cmd_vel_type_name", "CmdVel",
-    "CLOCK_QOS", "LATCHED_QOS", "QOS",
+    "CLOCK_QOS", "LATCHED_QOS", "QOS", "TARGET_QOS",
     "odom_topic", "cmd_topic", "pose_topic", "CLOCK_TOPIC", "READY_TOPIC",
     "stamp_ns", "ns_stamp", "seconds_stamp", "odom_pose", "set_planar_pose", "formation_topics",
     "message_class", "twist_of",
@@ -94,6 +94,10 @@ def twist_of(msg):
     return msg.twist if hasattr(msg, "header") else msg
 
 
+#: A live target's pose and velocity (simulator or tracker -> agents).
+TARGET_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
+
 #: ``/clock`` of a lock-step run.
 CLOCK_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 #: Latched (reliable, transient local, depth 1): a late subscriber still gets the last one.
@@ -140,9 +144,14 @@ def set_planar_pose(pose, x: float, y: float, theta: float) -> None:
     _, _, o.z, o.w = yaw_to_quaternion(theta)
 
 
-def formation_topics(robots, cmd_vel_type: str = "twist") -> dict[str, str]:
-    """The topics a formation run publishes, with their types."""
+def formation_topics(robots, cmd_vel_type: str = "twist", target_pose: str = "",
+                     target_twist: str = "") -> dict[str, str]:
+    """The topics a formation run publishes, with their types (a moving target's too)."""
     out = {}
+    if target_pose:
+        out[target_pose] = "geometry_msgs/msg/PoseStamped"
+    if target_twist:
+        out[target_twist] = "geometry_msgs/msg/TwistStamped"
     for r in robots:
         out[cmd_topic(r)] = cmd_vel_type_name(cmd_vel_type)
         out[odom_topic(r)] = "nav_msgs/msg/Odometry"

@@ -15,6 +15,12 @@ this node is the plumbing around it, with one driver per mode:
   control period.  The trajectory is then the same on any machine at any load.  Who
   answered and who is absent is the pure :class:`~formation_ros.core.lockstep.StepBook`.
 
+A moving target (the scenario's ``target_motion``) is part of the simulated world: the
+node publishes its pose (geometry_msgs/PoseStamped) and velocity
+(geometry_msgs/TwistStamped) on ``/target/pose`` and ``/target/twist`` (or the
+``target_*_topic`` parameters), in lock-step once per step before the odometry (stamped
+like it, at ``C(k / control_rate)``), in real time with each odometry.
+
 Both start once every agent is matched (:class:`~formation_ros.core.lockstep.StartGate`).
 A command with a NaN or infinite field is dropped and counted (a warning once per robot,
 the counts at shutdown); a finite command beyond the robot's own limits (``v_max``,
@@ -31,6 +37,7 @@ import math
 import time
 
 import numpy as np
+from geometry_msgs.msg import PoseStamped, TwistStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
@@ -38,11 +45,14 @@ from rosgraph_msgs.msg import Clock
 from ..core.fleet import Fleet, log_bytes
 from ..core.lockstep import StartGate, StepBook
 from ..core.memory import check_fits
-from ..core.schema import SIMULATOR_NODE_PARAMS, ScenarioError, cmd_timeout_of, path_problem, substeps_of
+from ..core.schema import (
+    SIMULATOR_NODE_PARAMS, ScenarioError, cmd_timeout_of, motion_of, path_problem, substeps_of, target_topics,
+)
+from ..core.simulation import step_time
 from .graph import PublisherWatch
 from .interfaces import (
-    CLOCK_QOS, CLOCK_TOPIC, LATCHED_QOS, READY_TOPIC, cmd_topic, cmd_vel_class, odom_topic, seconds_stamp,
-    set_planar_pose, stamp_ns, topic_qos, twist_of,
+    CLOCK_QOS, CLOCK_TOPIC, LATCHED_QOS, READY_TOPIC, TARGET_QOS, cmd_topic, cmd_vel_class, odom_topic,
+    seconds_stamp, set_planar_pose, stamp_ns, topic_qos, twist_of,
 )
 from .params import load_parameters
 from .process import quiet_at_shutdown
@@ -107,6 +117,17 @@ class SimulatorNode(Node):
                                      lambda m, i=i: self._on_cmd(i, twist_of(m)), cmd_qos)
             for i, r in enumerate(self.names)]
         self.publisher_watch = PublisherWatch(self, [t for r in self.names for t in (cmd_topic(r), odom_topic(r))])
+        self.motion = motion_of(v)
+        self.target0 = v["target"]
+        self.target_pubs = []
+        if self.motion.moving:
+            pose_topic, twist_topic = target_topics(v)
+            self._target_msgs = (PoseStamped(), TwistStamped())
+            for m in self._target_msgs:
+                m.header.frame_id = "odom"
+            self.target_pubs = [self.create_publisher(PoseStamped, pose_topic, TARGET_QOS)]
+            if twist_topic:
+                self.target_pubs.append(self.create_publisher(TwistStamped, twist_topic, TARGET_QOS))
         if self.mode == "lockstep":
             self.driver = LockstepDriver(self, v)
         else:
@@ -165,9 +186,12 @@ class SimulatorNode(Node):
 
     def unmatched_robots(self) -> list[str]:
         """Robots whose agent (and recorder, see ``min_odom_subscribers``) is not yet matched
-        on odom and cmd_vel."""
-        return [r for r, pub, sub in zip(self.names, self.odom_pubs, self.cmd_subs)
-                if pub.get_subscription_count() < self.min_odom_subscribers or sub.get_publisher_count() < 1]
+        on odom and cmd_vel, and the moving target's topics while nobody listens to them."""
+        out = [r for r, pub, sub in zip(self.names, self.odom_pubs, self.cmd_subs)
+               if pub.get_subscription_count() < self.min_odom_subscribers or sub.get_publisher_count() < 1]
+        if any(p.get_subscription_count() < 1 for p in self.target_pubs):
+            out.append("the target's topics")
+        return out
 
     def try_start(self, now: float) -> bool:
         """Whether the run has started (starting it now if the gate opens)."""
@@ -190,6 +214,20 @@ class SimulatorNode(Node):
         return ok
 
     # -- output ------------------------------------------------------------------------
+    def publish_target(self, t: float, stamp) -> None:
+        """The moving target's pose and velocity at time ``t`` (s), stamped ``stamp``."""
+        if not self.target_pubs:
+            return
+        (cx, cy), (vx, vy) = self.motion.state(self.target0, t)
+        pose, twist = self._target_msgs
+        pose.header.stamp = twist.header.stamp = stamp
+        pose.pose.position.x, pose.pose.position.y = float(cx), float(cy)
+        pose.pose.orientation.w = 1.0
+        twist.twist.linear.x, twist.twist.linear.y = float(vx), float(vy)
+        self.target_pubs[0].publish(pose)
+        if len(self.target_pubs) > 1:
+            self.target_pubs[1].publish(twist)
+
     def publish_odom(self, which, stamp) -> None:
         """Odometry of robots ``which`` with ``stamp``; the full set is logged as the
         odometry stream every subscriber sees (resends to some robots are not)."""
@@ -246,7 +284,8 @@ class SimulatorNode(Node):
 
     def outgoing(self) -> list:
         """The publishers whose last messages a recorder must still get at the end."""
-        return list(self.odom_pubs) + ([self.driver.clock_pub] if self.mode == "lockstep" else [])
+        return list(self.odom_pubs) + list(self.target_pubs) + \
+            ([self.driver.clock_pub] if self.mode == "lockstep" else [])
 
     def destroy_node(self):
         if self.dropped.any():
@@ -263,6 +302,7 @@ class LockstepDriver:
     def __init__(self, node: SimulatorNode, v: dict):
         self.node = node
         self.control_period = 1.0 / v["control_rate"]
+        self.control_rate = v["control_rate"]
         self.total_steps = int(round(v["duration"] * v["control_rate"]))
         self.step = 0
         self.book = StepBook(node.n, v["step_timeout"])
@@ -302,13 +342,16 @@ class LockstepDriver:
             self._advance()  # (each new step's odometry still goes to all, so they can return)
             return
         resend = self.book.to_resend(now)
-        if resend:
-            node.publish_odom(resend, self._stamp())
+        if resend:  # the whole step again: a late agent may wait for another robot's pose too
+            stamp = self._stamp()
+            node.publish_target(step_time(self.step, self.control_rate), stamp)
+            node.publish_odom(range(node.n), stamp)
 
     def _publish_step(self) -> None:
         stamp = self._stamp()
         self.clock_pub.publish(Clock(clock=stamp))
         self.book.begin(time.monotonic())
+        self.node.publish_target(step_time(self.step, self.control_rate), stamp)
         self.node.publish_odom(range(self.node.n), stamp)
 
     def _advance(self) -> None:
@@ -380,7 +423,9 @@ class RealtimeDriver:
             # tick) on at most CATCH_UP periods; after a longer stall it starts again from now.
             due = fleet.t if self._next_odom_t is None else self._next_odom_t
             self._next_odom_t = max(due + self.odom_period, fleet.t - CATCH_UP * self.odom_period)
-            node.publish_odom(range(node.n), node.get_clock().now().to_msg())
+            stamp = node.get_clock().now().to_msg()
+            node.publish_target(fleet.t, stamp)
+            node.publish_odom(range(node.n), stamp)
         if fleet.t >= node.duration:
             node.finish()
 

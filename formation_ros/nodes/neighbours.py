@@ -1,0 +1,171 @@
+"""What reaches an agent from the other robots and from a live target, over DDS: their
+poses from the same source the agent uses for itself (``pose_source``: their odometry,
+``/<r>/odom``, nav_msgs/Odometry, taken as their pose in the world frame, as the
+simulator publishes it; or their ``world_pose_topic``, geometry_msgs/PoseStamped, e.g.
+motion capture), the target's pose (geometry_msgs/PoseStamped) and velocity
+(geometry_msgs/TwistStamped).
+
+A :class:`PoseFeed` holds the subscriptions on one node and keeps the latest sample of
+each source (``latest``: name -> ``(stamp_ns, value, arrived_at)``, monotonic seconds).
+An agent alone in its process has its own feed; agents sharing a process may share one
+(``formation-ros run`` does): one subscription per topic per process instead of one per
+agent, the same messages, each agent still keeping its own neighbour set and timeouts
+(:class:`~formation_ros.core.lockstep.NeighbourBook` over the shared ``latest``).
+Messages with a non-finite field are dropped and counted.  The feed reads only what the
+law needs (stamp, position, heading or velocity) straight from the CDR bytes
+(:func:`odometry_pose_cdr` and friends, tested against rclpy's serialisation): no
+message object is built for the other robots' odometry.
+"""
+from __future__ import annotations
+
+import math
+import struct
+import time
+from typing import Callable
+
+from geometry_msgs.msg import PoseStamped, TwistStamped
+from nav_msgs.msg import Odometry
+
+from ..core.stamps import NS
+from ..core.unicycle import quaternion_to_yaw
+from .interfaces import TARGET_QOS, odom_topic
+
+__all__ = ["PoseFeed", "TARGET", "TARGET_VELOCITY", "odometry_pose_cdr", "pose_stamped_cdr", "pose_stamped_pose_cdr",
+           "twist_stamped_cdr", "robot_pose_topic"]
+
+
+def robot_pose_topic(pose_source: str, template: str, robot: str) -> str:
+    """The topic of ``robot``'s pose for an agent whose own comes from ``pose_source``:
+    ``/<robot>/odom``, or ``world_pose_topic`` with ``{robot}`` replaced (a relative name
+    is in the robot's namespace)."""
+    if pose_source == "odom":
+        return odom_topic(robot)
+    name = template.replace("{robot}", robot)
+    return name if name.startswith("/") else f"/{robot}/{name.lstrip('~/')}"
+
+
+# -- reading the few fields the law needs from CDR bytes ------------------------------------------
+
+def _header(data: bytes) -> tuple[str, int, int]:
+    """``(byte order, stamp_ns, offset after the header)`` of a stamped CDR message; offsets
+    count from the end of the 4-byte encapsulation, as CDR alignment does."""
+    order = "<" if data[1] & 1 else ">"  # encapsulation 0x0001: CDR little endian
+    sec, nsec, n = struct.unpack_from(order + "iII", data, 4)
+    return order, sec * NS + nsec, 12 + n
+
+
+def _align(off: int, k: int) -> int:
+    return (off + k - 1) & ~(k - 1)
+
+
+def _finite(*vals) -> bool:
+    return all(math.isfinite(v) for v in vals)
+
+
+def odometry_pose_cdr(data: bytes):
+    """``(stamp_ns, (x, y, theta))`` of a serialized nav_msgs/Odometry, or ``None`` when a
+    pose field is not finite."""
+    order, stamp, off = _header(data)
+    off = _align(off, 4)
+    (n,) = struct.unpack_from(order + "I", data, 4 + off)  # child_frame_id
+    off = _align(off + 4 + n, 8)
+    x, y, _, qx, qy, qz, qw = struct.unpack_from(order + "7d", data, 4 + off)
+    if not _finite(x, y, qx, qy, qz, qw):
+        return None
+    return stamp, (x, y, quaternion_to_yaw(qx, qy, qz, qw))
+
+
+def pose_stamped_cdr(data: bytes):
+    """``(stamp_ns, (x, y))`` of a serialized geometry_msgs/PoseStamped, or ``None``."""
+    got = pose_stamped_pose_cdr(data)
+    return None if got is None else (got[0], got[1][:2])
+
+
+def pose_stamped_pose_cdr(data: bytes):
+    """``(stamp_ns, (x, y, theta))`` of a serialized geometry_msgs/PoseStamped, or ``None``
+    when a pose field is not finite."""
+    order, stamp, off = _header(data)
+    x, y, _, qx, qy, qz, qw = struct.unpack_from(order + "7d", data, 4 + _align(off, 8))
+    if not _finite(x, y, qx, qy, qz, qw):
+        return None
+    return stamp, (x, y, quaternion_to_yaw(qx, qy, qz, qw))
+
+
+def twist_stamped_cdr(data: bytes):
+    """``(stamp_ns, (vx, vy))`` of a serialized geometry_msgs/TwistStamped (its linear part),
+    or ``None``."""
+    order, stamp, off = _header(data)
+    vx, vy = struct.unpack_from(order + "2d", data, 4 + _align(off, 8))
+    if not _finite(vx, vy):
+        return None
+    return stamp, (vx, vy)
+
+#: Source names of a live target's pose and velocity in :attr:`PoseFeed.latest`.
+TARGET = "@target"
+TARGET_VELOCITY = "@target_velocity"
+
+
+class PoseFeed:
+    """Subscriptions (on ``node``) to robots' odometry and a target's topics, wanted by
+    the agents that use this feed (:meth:`want`); every new sample is stored in
+    :attr:`latest` and handed to each listener ``(source, stamp_ns)`` of
+    :attr:`listeners` (``key -> callable``: an agent listens only while a lock-step step
+    waits)."""
+
+    def __init__(self, node, qos=None, pose_source: str = "odom", world_pose_topic: str = ""):
+        self.node = node
+        self.qos = qos if qos is not None else TARGET_QOS  # of the robots' pose subscriptions
+        self.pose_source, self.world_pose_topic = pose_source, world_pose_topic
+        self.offset = None  # the control-point offset d of the agents that use it (m)
+        self.points: dict[str, tuple[float, float, int]] = {}  # each robot's latest control point (m) and stamp
+        self.latest: dict[str, tuple | None] = {}
+        self.subscriptions: dict[str, object] = {}  # topic -> subscription
+        self.listeners: dict[object, Callable[[str, int], None]] = {}
+        self.dropped = 0  # messages with a non-finite field
+
+    def want(self, robots=(), target_pose: str = "", target_twist: str = "", offset: float | None = None) -> None:
+        """Subscribe to the poses of ``robots`` and to the target's topics (empty: none),
+        unless this feed already does.  ``offset``: the control-point offset d with which
+        :attr:`points` is kept (the first agent's; one that differs computes its own)."""
+        if offset is not None and self.offset is None:
+            self.offset = offset
+        odom = self.pose_source == "odom"
+        kind, decode = (Odometry, odometry_pose_cdr) if odom else (PoseStamped, pose_stamped_pose_cdr)
+        for r in robots:
+            topic = robot_pose_topic(self.pose_source, self.world_pose_topic, r)
+            if topic not in self.subscriptions:
+                self.latest.setdefault(r, None)
+                self.subscriptions[topic] = self.node.create_subscription(
+                    kind, topic, lambda m, r=r: self._on(r, decode, m), self.qos, raw=True)
+        if target_pose and target_pose not in self.subscriptions:
+            self.latest.setdefault(TARGET, None)
+            self.subscriptions[target_pose] = self.node.create_subscription(
+                PoseStamped, target_pose, lambda m: self._on(TARGET, pose_stamped_cdr, m), TARGET_QOS, raw=True)
+        if target_twist and target_twist not in self.subscriptions:
+            self.latest.setdefault(TARGET_VELOCITY, None)
+            self.subscriptions[target_twist] = self.node.create_subscription(
+                TwistStamped, target_twist, lambda m: self._on(TARGET_VELOCITY, twist_stamped_cdr, m), TARGET_QOS,
+                raw=True)
+
+    def _on(self, source: str, decode, data: bytes) -> None:
+        try:
+            got = decode(data)
+        except (struct.error, IndexError):
+            got = None
+        if got is None:
+            self.dropped += 1
+            self.node.get_logger().warning(
+                f"dropped a message of {source.lstrip('@')} with a non-finite field (counting further drops)",
+                once=True)
+            return
+        stamp, value = got
+        last = self.latest.get(source)
+        if last is not None and stamp < last[0]:
+            return  # older than what we have: a late resend
+        self.latest[source] = (stamp, value, time.monotonic())
+        d = self.offset
+        if d is not None and len(value) == 3:  # a robot's pose: its control point once, for every agent
+            self.points[source] = (value[0] + d * math.cos(value[2]), value[1] + d * math.sin(value[2]), stamp)
+        if self.listeners:
+            for listener in list(self.listeners.values()):
+                listener(source, stamp)

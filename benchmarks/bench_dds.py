@@ -6,10 +6,14 @@ SingleThreadedExecutor, both driven by ``spin_once`` loops):
 
 1. lock-step, 6 robots, one process: formation steps/s ÷ a raw ping-pong that sends
    the same messages per step (/clock + 6 Odometry out, 6 Twist + 6 PoseStamped back,
-   no law, no integration), and the paper scenario's real-time factor;
+   no law, no integration), and the paper scenario's real-time factor; then the same
+   scenario with every term beyond the paper on (spacing, the safety filter with
+   obstacle rows, a moving target: config/spacing.yaml plus a target velocity), whose
+   agents also listen to each other's odometry and to the target's two topics;
 2. real time, one process: achieved control rate ÷ commanded at 50 Hz for 6 robots,
    then the largest number of robots still at >= 0.95 of 50 Hz and of 10 Hz, next
-   to the raw in-process message throughput (Twist, publish -> callback);
+   to the raw in-process message throughput (Twist, publish -> callback); the 50 Hz
+   search again with every term on;
 3. the same real-time search with one process per node (``--processes``).
 
 Peak memory: the benchmark process's own peak RSS (in-process runs) and the largest
@@ -20,6 +24,7 @@ peak RSS of one node process.  Run on demand (a few minutes)::
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import resource
 import sys
@@ -184,11 +189,57 @@ def scenario_file(n: int, rate: float, duration: float, mode: str, tmp: Path) ->
     return path
 
 
-def formation_lockstep(kind: str, steps: int) -> tuple[float, float]:
-    """(steps/s, real-time factor) of the paper scenario in lock-step, one process."""
+def all_terms_file(n: int, rate: float, duration: float, mode: str, tmp: Path) -> Path:
+    """config/spacing.yaml's terms (spacing, safety filter with obstacle rows) and a moving
+    target, for ``n`` robots in a column: the circle grows with n so that D = 0.05 m fits
+    (D < 2 l sin(pi/N)), the obstacle stays 1 m beyond it."""
+    l = max(0.1, 0.05 * n / math.pi * 1.3)
+    x0 = l + 2.9
+    poses = "\n".join(f"      r{i}: [{x0:.3f}, {0.15 * (i - (n - 1) / 2):.3f}, 3.14159]" for i in range(n))
+    robots = ", ".join(f"r{i}" for i in range(n))
+    text = f"""/**:
+  ros__parameters:
+    mode: {mode}
+    target: [0.0, 0.0]
+    circle_radius: {l:.4f}
+    obstacles: {{x: [{l + 1.1:.4f}], y: [0.0], radius: [0.2]}}
+    k_a: {20.0 * (0.1 / l) ** 2:.6f}
+    k_nu: 5.0
+    k_s: 1.0
+    safety: {{enabled: true, distance: 0.05, gamma: 10000.0, sensing_radius: 0.3, obstacles: true,
+              obstacle_margin: 0.25}}
+    target_motion: {{velocity: [0.0, 0.02]}}
+    control_point_offset: 0.05
+    u_max: 1.0
+    v_max: 1.0
+    w_max: 20.0
+    control_rate: {rate:.1f}
+    duration: {duration:.1f}
+    robots: [{robots}]
+simulator:
+  ros__parameters:
+    simulation_rate: {2 * rate:.1f}
+    odom_rate: {rate:.1f}
+    initial_poses:
+{poses}
+"""
+    path = tmp / f"bench_all_{n}_{rate:g}_{mode}.yaml"
+    path.write_text(text)
+    return path
+
+
+def every_term_paper(steps: int):
+    """The paper scenario with every term on: config/spacing.yaml and a moving target."""
+    sc = load_scenario(ROOT / "config" / "spacing.yaml")
+    return sc.with_values(duration=steps / sc.control_rate, **{"target_motion.velocity": [0.0, 0.02]})
+
+
+def formation_lockstep(kind: str, steps: int, every_term: bool = False) -> tuple[float, float]:
+    """(steps/s, real-time factor) of the paper scenario in lock-step, one process (with
+    every term on: :func:`every_term_paper`)."""
     sc = load_scenario(ROOT / "config" / "paper.yaml")
     dur = steps / sc.control_rate
-    sc = sc.with_values(duration=dur)
+    sc = every_term_paper(steps) if every_term else sc.with_values(duration=dur)
     nodes = {}
     run_in_process(sc, RunOptions("lockstep", domain=next_domain(), executor=kind),
                    on_nodes=lambda sim, agents, ctx, ex: nodes.update(sim=sim))
@@ -197,9 +248,11 @@ def formation_lockstep(kind: str, steps: int) -> tuple[float, float]:
     return steps / wall, dur / wall
 
 
-def realtime_in_process(kind: str, n: int, rate: float, duration: float, tmp: Path) -> float:
+def realtime_in_process(kind: str, n: int, rate: float, duration: float, tmp: Path,
+                        every_term: bool = False) -> float:
     """Mean over robots of achieved ÷ commanded control rate, all nodes in this process."""
-    sc = load_scenario(scenario_file(n, rate, duration, "realtime", tmp))
+    make = all_terms_file if every_term else scenario_file
+    sc = load_scenario(make(n, rate, duration, "realtime", tmp))
     nodes = {}
     run_in_process(sc, RunOptions("realtime", domain=next_domain(), executor=kind),
                    on_nodes=lambda sim, agents, ctx, ex: nodes.update(agents=agents))
@@ -289,6 +342,8 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=3, help="lock-step rounds (best kept)")
     ap.add_argument("--duration", type=float, default=6.0, help="seconds per real-time trial")
     ap.add_argument("--quick", action="store_true", help="fewer sizes in the searches")
+    ap.add_argument("--only", choices=["lockstep", "knee"], help="only the lock-step figures, or only the "
+                    "in-process 50 Hz searches (paper's law and every term), skipping the rest")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench_dds_"))
     sizes_in = [6, 12, 24, 48] if args.quick else [6, 12, 18, 24, 36, 48, 72, 96, 144, 192]
@@ -296,39 +351,67 @@ def main() -> None:
 
     for kind in args.executors:
         print(f"== executor: {kind}")
-        raws, ours, rtfs = [], [], []
-        for _ in range(args.rounds):  # interleaved, best of each: the machine is noisy
-            raws.append(raw_pingpong(6, args.steps, kind))
-            o, rtf = formation_lockstep(kind, args.steps)
-            ours.append(o)
-            rtfs.append(rtf)
-        pairs = sorted(o / r for o, r in zip(ours, raws))
-        print(f"lock-step, 6 robots: formation {max(ours):7.1f} steps/s, raw ping-pong {max(raws):7.1f} steps/s "
-              f"(best of {args.rounds}), ratio {max(ours) / max(raws):.2f} (goal >= 0.7; per-round "
-              f"{', '.join(f'{p:.2f}' for p in pairs)}); paper scenario real-time factor {max(rtfs):.1f}x "
-              f"(goal >= 10)")
-        thr = raw_throughput(kind)
-        print(f"raw in-process throughput: {thr:9.0f} Twist msgs/s")
-        r6 = realtime_in_process(kind, 6, 50.0, args.duration, tmp)
-        print(f"real time, 6 robots at 50 Hz, one process: achieved/commanded {r6:.3f} (goal >= 0.99)")
-        for rate in (50.0, 10.0):
-            best, log = largest(lambda n: realtime_in_process(kind, n, rate, args.duration, tmp), sizes_in)
-            steps = ", ".join(f"{n}: {r:.3f}" for n, r in log)
-            print(f"real time at {rate:g} Hz, one process: largest n with >= 0.95 = {best}  ({steps})")
-        print(f"peak RSS of this process: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB")
-        for rate in (50.0, 10.0):
-            peak = [0]
-
-            def trial(n):
-                r, p = realtime_processes(kind, n, rate, args.duration, tmp)
-                peak[0] = max(peak[0], p)
-                return r
-
-            best, log = largest(trial, sizes_proc)
-            steps = ", ".join(f"{n}: {r:.3f}" for n, r in log)
-            print(f"real time at {rate:g} Hz, --processes: largest n with >= 0.95 = {best}  ({steps})")
-        print(f"peak RSS of one node process: {peak[0] / 1024:.0f} MB")
+        if args.only in (None, "lockstep"):
+            lockstep_figures(kind, args)
+        if args.only == "knee":
+            knees(kind, args, tmp, sizes_in, rates=(50.0,))
+        elif args.only is None:
+            thr = raw_throughput(kind)
+            print(f"raw in-process throughput: {thr:9.0f} Twist msgs/s")
+            r6 = realtime_in_process(kind, 6, 50.0, args.duration, tmp)
+            print(f"real time, 6 robots at 50 Hz, one process: achieved/commanded {r6:.3f} (goal >= 0.99)")
+            knees(kind, args, tmp, sizes_in, rates=(50.0, 10.0))
+            print(f"peak RSS of this process: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB")
+            process_knees(kind, args, tmp, sizes_proc)
         sys.stdout.flush()
+
+
+def lockstep_figures(kind: str, args) -> None:
+    raws, ours, rtfs, all_steps, all_rtfs = [], [], [], [], []
+    for _ in range(args.rounds):  # interleaved, best of each: the machine is noisy
+        raws.append(raw_pingpong(6, args.steps, kind))
+        o, rtf = formation_lockstep(kind, args.steps)
+        ours.append(o)
+        rtfs.append(rtf)
+        o, rtf = formation_lockstep(kind, args.steps, every_term=True)
+        all_steps.append(o)
+        all_rtfs.append(rtf)
+    pairs = sorted(o / r for o, r in zip(ours, raws))
+    print(f"lock-step, 6 robots: formation {max(ours):7.1f} steps/s, raw ping-pong {max(raws):7.1f} steps/s "
+          f"(best of {args.rounds}), ratio {max(ours) / max(raws):.2f} (goal >= 0.7; per-round "
+          f"{', '.join(f'{p:.2f}' for p in pairs)}); paper scenario real-time factor {max(rtfs):.1f}x "
+          f"(goal >= 10)")
+    per_round = ", ".join(f"{a / o:.2f}" for a, o in zip(all_steps, ours))
+    print(f"lock-step, paper scenario with every term on: {max(all_steps):7.1f} steps/s (best of {args.rounds}; "
+          f"{max(all_steps) / max(ours):.2f} of the paper's law's, per round {per_round}), real-time factor "
+          f"{max(all_rtfs):.1f}x (goal >= 15)")
+    sys.stdout.flush()
+
+
+def knees(kind: str, args, tmp: Path, sizes, rates) -> None:
+    for rate in rates:
+        for every_term in (False, True):
+            best, log = largest(lambda n: realtime_in_process(kind, n, rate, args.duration, tmp, every_term), sizes)
+            steps = ", ".join(f"{n}: {r:.3f}" for n, r in log)
+            what = ", every term on" if every_term else ""
+            goal = " (goal >= 48)" if every_term and rate == 50.0 else ""
+            print(f"real time at {rate:g} Hz, one process{what}: largest n with >= 0.95 = {best}  ({steps}){goal}")
+            sys.stdout.flush()
+
+
+def process_knees(kind: str, args, tmp: Path, sizes) -> None:
+    peak = [0]
+    for rate in (50.0, 10.0):
+        def trial(n):
+            r, p = realtime_processes(kind, n, rate, args.duration, tmp)
+            peak[0] = max(peak[0], p)
+            return r
+
+        best, log = largest(trial, sizes)
+        steps = ", ".join(f"{n}: {r:.3f}" for n, r in log)
+        print(f"real time at {rate:g} Hz, --processes: largest n with >= 0.95 = {best}  ({steps})")
+        sys.stdout.flush()
+    print(f"peak RSS of one node process: {peak[0] / 1024:.0f} MB")
 
 
 if __name__ == "__main__":

@@ -252,9 +252,18 @@ def _cmd_plot(args) -> int:
     run = load_recorded_run(args.bag)
 
     sc = run.scenario
-    q = control_point(run.poses, sc.law.control_point_offset)
-    plot_run(args.output, run.times, q, run.names, sc.law, min_clearance=sc.min_clearance,
-             title=args.title or f"{args.bag}: {len(run.names)} robots, recorded {run.mode}")
+    law = sc.law
+    q = control_point(run.poses, law.control_point_offset)
+    targets = law.target_state(run.times)[0] if law.motion.moving else None
+    status = None
+    if law.safety.active:
+        from .core.metrics import filter_status_of
+
+        status = filter_status_of(run.times, run.poses, law, sc.control_rate,
+                                  control_point(sc.initial_poses, law.control_point_offset))
+    plot_run(args.output, run.times, q, run.names, law, min_clearance=sc.min_clearance,
+             title=args.title or f"{args.bag}: {len(run.names)} robots, recorded {run.mode}",
+             targets=targets, min_separation=sc.shared["claims.min_separation"], filter_status=status)
     print(f"plot: wrote {args.output}", file=sys.stderr)
     return 0
 

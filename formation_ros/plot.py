@@ -1,4 +1,6 @@
-"""A run as one picture: the paper's Figs. 3, 4 and 5 side by side.  numpy only, no ROS.
+"""A run as one picture: the paper's Figs. 3, 4 and 5 side by side, and below them what
+the terms beyond the paper are about: the angular gaps, the distance between robots and
+the safety filter's activity over time.  numpy only, no ROS.
 
 matplotlib is imported inside :func:`plot_run`, so ``import formation_ros.plot`` works
 without it.  The figure is drawn with :class:`matplotlib.figure.Figure` and the Agg
@@ -17,6 +19,9 @@ TITLES = (
     "Trajectories (paper Fig. 3)",
     "Distance to the obstacle (paper Fig. 4)",
     "Distance to the target (paper Fig. 5)",
+    "Angular gaps around the target",
+    "Distance to the nearest robot",
+    "Safety filter",
 )
 
 
@@ -32,9 +37,12 @@ def obstacle_clearance(control_points: np.ndarray, law: LawParams) -> np.ndarray
     return np.min(np.linalg.norm(diff, axis=-1) - law.obstacle_radii, axis=-1)
 
 
-def target_distance(control_points: np.ndarray, law: LawParams) -> np.ndarray:
-    """``|q - C|`` (m) for control points ``(..., 2)``: shape ``(...)``."""
-    return np.linalg.norm(np.asarray(control_points, dtype=float) - law.target, axis=-1)
+def target_distance(control_points: np.ndarray, law: LawParams, targets=None) -> np.ndarray:
+    """``|q - C|`` (m) for control points ``(T, n, 2)`` (or ``(..., 2)`` with a fixed
+    target); ``targets (T, 2)``: a moving target's C at each sample."""
+    q = np.asarray(control_points, dtype=float)
+    C = law.target if targets is None else np.asarray(targets, dtype=float)[:, None, :]
+    return np.linalg.norm(q - C, axis=-1)
 
 
 def _metres(x: float) -> str:
@@ -143,8 +151,10 @@ def _finish_plane(fig, ax, q, start, C, l, colours) -> None:
 
 
 def plot_run(out_path, times, control_points, names, law: LawParams, min_clearance: float = 0.0,
-             title: str = "", start_points=None):
-    """Draw a run as the paper's Figs. 3-5 in one 1x3 figure, save it as PNG, return the Figure.
+             title: str = "", start_points=None, targets=None, min_separation: float = 0.0,
+             filter_status=None):
+    """Draw a run as the paper's Figs. 3-5 and three panels on the terms beyond the paper,
+    in one 2x3 figure; save it as PNG, return the Figure.
 
     Parameters
     ----------
@@ -165,13 +175,25 @@ def plot_run(out_path, times, control_points, names, law: LawParams, min_clearan
         Figure title (suptitle); empty for none.
     start_points : (n, 2) array, optional
         Start markers, m; default ``control_points[0]``.
+    targets : (T, 2) array, optional
+        A moving target's C at each sample, m (its path is drawn in panel a, and panel c
+        is the distance to it); default: ``law.target`` throughout.
+    min_separation : float
+        The claimed separation bound, m; drawn as a dashed line in panel (e) if > 0.
+    filter_status : (T - 1, n) array, optional
+        The safety filter's status at each control step (0 inactive, 1 acted, 2 braked),
+        for panel (f); default: the filter is off.
 
     Panels: (a) the control-point paths in the plane with the target, the target circle
     and the obstacles (equal aspect); (b) ``min_j (|q_i - O_j| - r_j)`` vs time;
-    (c) ``|q_i - C|`` vs time with a dashed line at ``l``.  One colour per robot throughout.
-    When the target circle is tiny next to the paths, panel (a) gets a zoom on C (an inset,
-    not one of ``fig.axes``) in its emptiest corner.  The figure is 16 x 5.6 in at 120 dpi,
-    a 1920 x 672 px PNG.
+    (c) ``|q_i - C|`` vs time with a dashed line at ``l``; (d) each robot's angular gap
+    to the next one counter-clockwise around C (deg) with the even gap 360/N dashed;
+    (e) each robot's distance to the nearest other control point, the minimum over
+    all pairs in black, the claimed bound dashed; (f) how many robots' safety filter
+    acted (and braked) at each step.  One colour per robot throughout.  When the target
+    circle is tiny next to the paths, panel (a) gets a zoom on C (an inset, not one of
+    ``fig.axes``) in its emptiest corner.  The figure is 16 x 10.4 in at 120 dpi, a
+    1920 x 1248 px PNG.
 
     Raises ``ValueError`` if the shapes disagree and ``RuntimeError`` if matplotlib is missing.
     """
@@ -189,10 +211,13 @@ def plot_run(out_path, times, control_points, names, law: LawParams, min_clearan
     l = float(law.circle_radius)
     centers, radii = law.obstacle_centers, law.obstacle_radii
 
-    fig = Figure(figsize=(16.0, 5.6), dpi=120, layout="constrained")
+    fig = Figure(figsize=(16.0, 10.4), dpi=120, layout="constrained")
     FigureCanvasAgg(fig)
     t_span = (times[0], times[-1] if times[-1] > times[0] else times[0] + 1.0)
-    ax_xy, ax_obs, ax_tgt = fig.subplots(1, 3, gridspec_kw={"width_ratios": [1.15, 1.0, 1.0]})
+    (ax_xy, ax_obs, ax_tgt), (ax_gap, ax_sep, ax_filter) = fig.subplots(
+        2, 3, gridspec_kw={"width_ratios": [1.15, 1.0, 1.0], "height_ratios": [1.0, 0.8]})
+    if targets is not None:
+        targets = np.asarray(targets, dtype=float).reshape(times.size, 2)
     if title:
         fig.suptitle(title, fontsize=13)
 
@@ -210,6 +235,10 @@ def plot_run(out_path, times, control_points, names, law: LawParams, min_clearan
         ax.plot(q[:, i, 0], q[:, i, 1], color=colours[i], lw=1.4, label=names[i], zorder=3)
         ax.plot(*start[i], marker="o", ms=6, mfc="white", mec=colours[i], mew=1.5, ls="none", zorder=4)
     ax.plot([], [], marker="o", ms=6, mfc="white", mec="0.3", ls="none", label="start")
+    if targets is not None and np.any(targets != targets[0]):
+        ax.plot(targets[:, 0], targets[:, 1], color="k", ls=":", lw=1.2, zorder=5, label="target path")
+        ax.add_patch(Circle(targets[-1], l, fill=False, edgecolor="k", ls="--", lw=1.0, zorder=4))
+        ax.plot(*targets[-1], marker="*", ms=9, color="0.4", ls="none", zorder=6)
     ax.plot(*C, marker="*", ms=13, color="k", mec="white", mew=0.6, ls="none", zorder=6, label="target C")
     # equal aspect by widening the data limits (not by shrinking the panel); autoscaling
     # frames the paths, the start markers, the obstacle and target circles
@@ -250,7 +279,7 @@ def plot_run(out_path, times, control_points, names, law: LawParams, min_clearan
 
     # (c) distance to the target ------------------------------------------------------------
     ax = ax_tgt
-    dist = target_distance(q, law)  # (T, n)
+    dist = target_distance(q, law, targets)  # (T, n)
     for i in range(n):
         ax.plot(times, dist[:, i], color=colours[i], lw=1.4, label=names[i])
     ax.axhline(l, color="k", ls="--", lw=1.1, label=f"circle radius l = {_metres(l)}")
@@ -264,6 +293,89 @@ def plot_run(out_path, times, control_points, names, law: LawParams, min_clearan
     ax.grid(True, alpha=0.35)
     _time_legend(ax, names)
 
+    _plot_gaps(ax_gap, times, q, targets if targets is not None else np.broadcast_to(C, (times.size, 2)),
+               names, colours, t_span)
+    _plot_separation(ax_sep, times, q, names, colours, t_span, min_separation)
+    _plot_filter(ax_filter, times, filter_status, n, t_span)
+
     _finish_plane(fig, ax_xy, q, start, C, l, colours)
     fig.savefig(out_path, format="png", dpi=120)
     return fig
+
+
+def _no_data(ax, text, t_span):
+    ax.text(0.5, 0.5, text, transform=ax.transAxes, ha="center", va="center", fontsize=11, color="0.35")
+    ax.set_xlim(*t_span)
+
+
+def _plot_gaps(ax, times, q, targets, names, colours, t_span) -> None:
+    """(d) each robot's gap to the next one counter-clockwise around C, in degrees."""
+    from .core.metrics import angular_gaps
+
+    ax.set_title(TITLES[3])
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("gap to the next robot [deg]")
+    ax.grid(True, alpha=0.35)
+    n = len(names)
+    if n < 2:
+        _no_data(ax, "one robot: no gap", t_span)
+        return
+    gaps = np.degrees(angular_gaps(q, targets))
+    for i in range(n):
+        ax.plot(times, gaps[:, i], color=colours[i], lw=1.2, label=names[i])
+    even = 360.0 / n
+    ax.axhline(even, color="k", ls="--", lw=1.1, label=f"even: 360/N = {even:.1f} deg")
+    ax.plot([], [], ls="none", label=f"at t = {times[-1]:.1f} s: {gaps[-1].min():.1f} to {gaps[-1].max():.1f} deg")
+    ax.set_ylim(0.0, max(1.05 * float(np.max(gaps)), 1.2 * even))
+    ax.set_xlim(*t_span)
+    _time_legend(ax, names)
+
+
+def _plot_separation(ax, times, q, names, colours, t_span, bound) -> None:
+    """(e) each robot's distance to the nearest other control point, and the minimum."""
+    from .core.metrics import separations
+
+    ax.set_title(TITLES[4])
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("distance between control points [m]")
+    ax.grid(True, alpha=0.35)
+    n = len(names)
+    if n < 2:
+        _no_data(ax, "one robot: no other robot", t_span)
+        return
+    sep = separations(q)[0]
+    for i in range(n):
+        ax.plot(times, sep[:, i], color=colours[i], lw=1.0, alpha=0.8, label=names[i])
+    low = sep.min(axis=1)
+    k = int(np.argmin(low))
+    ax.plot(times, low, color="k", lw=1.8, label="minimum over all pairs")
+    ax.plot(times[k], low[k], marker="v", ms=7, color="k", ls="none",
+            label=f"min {_metres(float(low[k]))} at t = {times[k]:.2f} s")
+    if bound > 0:
+        ax.axhline(bound, color="k", ls="--", lw=1.1, label=f"claimed bound {_metres(bound)}")
+    top = float(np.percentile(sep, 99))
+    ax.set_ylim(0.0, 1.1 * max(top, bound, float(low.max()), 1e-3))
+    ax.set_xlim(*t_span)
+    _time_legend(ax, names)
+
+
+def _plot_filter(ax, times, status, n, t_span) -> None:
+    """(f) how many robots' safety filter acted, and braked, at each control step."""
+    ax.set_title(TITLES[5])
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("robots [-]")
+    ax.grid(True, alpha=0.35)
+    if status is None:
+        _no_data(ax, "safety filter off in this scenario", t_span)
+        return
+    status = np.asarray(status)[: max(times.size - 1, 0)]
+    t = times[: status.shape[0]]
+    acted = np.count_nonzero(status == 1, axis=1)
+    braked = np.count_nonzero(status == 2, axis=1)
+    ax.step(t, acted, where="post", color="tab:blue", lw=1.2,
+            label=f"filter changed the command ({int(acted.sum())} robot-steps)")
+    ax.step(t, braked, where="post", color="tab:red", lw=1.2,
+            label=f"no safe command: braked ({int(braked.sum())} robot-steps)")
+    ax.set_ylim(-0.05 * n, 1.05 * n)
+    ax.set_xlim(*t_span)
+    ax.legend(loc="upper right", fontsize=8, framealpha=0.9)

@@ -77,11 +77,11 @@ def test_paper_png_is_a_real_non_blank_landscape_image(mpl, drawn):
     assert np.count_nonzero(np.ptp(rgb, axis=-1) > 0.3) > 2000
 
 
-def test_three_panels_with_titles_and_labels(drawn):
+def test_six_panels_with_titles_and_labels(drawn):
     _, fig = drawn
     axes = fig.axes
-    assert len(axes) == 3
-    a, b, c = axes
+    assert len(axes) == 6
+    a, b, c = axes[:3]
     assert "Trajectories" in a.get_title() and "Fig. 3" in a.get_title()
     assert "obstacle" in b.get_title() and "Fig. 4" in b.get_title()
     assert "target" in c.get_title() and "Fig. 5" in c.get_title()
@@ -91,13 +91,19 @@ def test_three_panels_with_titles_and_labels(drawn):
     assert "[m]" in c.get_ylabel() and "target" in c.get_ylabel()
     assert a.get_aspect() == 1.0  # equal aspect in the plane
     assert fig.get_suptitle() == "paper scenario"
+    d, e, f = axes[3:]
+    assert "gaps" in d.get_title() and "[deg]" in d.get_ylabel()
+    assert "nearest robot" in e.get_title() and "[m]" in e.get_ylabel()
+    assert "Safety filter" in f.get_title()
+    for ax in (d, e, f):
+        assert ax.get_xlabel() == "time [s]"
     for ax in axes:
         assert any(gl.get_visible() for gl in ax.xaxis.get_gridlines())
 
 
 def test_one_line_per_robot_with_the_runs_data(drawn, paper, run):
     _, fig = drawn
-    a, b, c = fig.axes
+    a, b, c = fig.axes[:3]
     names = list(run.names)
     n = len(names)
     q = run.control_points
@@ -134,7 +140,7 @@ def test_one_line_per_robot_with_the_runs_data(drawn, paper, run):
 
 def test_bound_and_radius_lines(drawn, paper):
     _, fig = drawn
-    _, b, c = fig.axes
+    _, b, c = fig.axes[:3]
     assert paper.min_clearance == pytest.approx(0.20)
     bound = horizontal_lines_at(b, paper.min_clearance)
     assert len(bound) == 1
@@ -193,7 +199,7 @@ def test_law_without_obstacles(mpl, paper, tmp_path):
     fig = plot_run(out, tr.times, tr.control_points, tr.names, law, min_clearance=0.2)
     assert out.read_bytes()[:8] == PNG_SIGNATURE
     assert mimg.imread(out).shape[1] > 1000
-    a, b, c = fig.axes
+    a, b, c = fig.axes[:3]
     names = list(tr.names)
     assert not robot_lines(b, names)  # nothing to plot ...
     assert any("no obstacle" in t.get_text() for t in b.texts)  # ... and the panel says so
@@ -237,3 +243,43 @@ def test_shape_mismatch_raises_value_error(mpl, paper, run, tmp_path, what):
         plot_run(out, t, q, names, paper.law, start_points=start)
     assert "\n" not in str(err.value)
     assert not out.exists()
+
+
+def test_gap_and_separation_panels_hold_the_runs_data(drawn, paper, run):
+    """(d) the gaps (deg) and (e) the nearest-robot distances, computed here by brute force."""
+    _, fig = drawn
+    d, e, f = fig.axes[3:]
+    names = list(run.names)
+    q = run.control_points
+    dq = q - paper.law.target
+    sigma = np.arctan2(dq[..., 1], dq[..., 0])
+    for i, ln in enumerate(robot_lines(d, names)):
+        ahead = np.min([(sigma[:, j] - sigma[:, i]) % (2 * np.pi) for j in range(len(names)) if j != i], axis=0)
+        np.testing.assert_allclose(ln.get_ydata(), np.degrees(ahead), atol=1e-9)
+    assert len(horizontal_lines_at(d, 60.0)) == 1  # the even gap, 360/6
+    for i, ln in enumerate(robot_lines(e, names)):
+        near = np.min([np.hypot(*(q[:, i] - q[:, j]).T) for j in range(len(names)) if j != i], axis=0)
+        np.testing.assert_allclose(ln.get_ydata(), near)
+    low = [ln for ln in e.lines if ln.get_label() == "minimum over all pairs"][0]
+    assert float(np.min(low.get_ydata())) < 0.005  # the paper's law: robots 3 mm apart
+    assert any("safety filter off" in t.get_text() for t in f.texts)
+
+
+def test_plot_of_a_run_with_every_term(mpl, root, tmp_path):
+    from formation_ros.core.metrics import filter_status_of
+    from formation_ros.core.scenario import load_scenario
+    from formation_ros.plot import plot_run
+
+    sc = load_scenario(root / "config" / "spacing.yaml").with_values(**{"target_motion.velocity": [0.0, 0.02]})
+    tr = simulate(sc)
+    fig = plot_run(tmp_path / "all.png", tr.times, tr.control_points, tr.names, sc.law, min_clearance=0.2,
+                   targets=tr.targets, min_separation=0.05, filter_status=tr.filter_status)
+    a, b, c, d, e, f = fig.axes
+    path = [ln for ln in a.lines if ln.get_label() == "target path"][0]
+    np.testing.assert_allclose(path.get_ydata(), tr.targets[:, 1])
+    for i, ln in enumerate(robot_lines(c, list(tr.names))):  # distance to the moving target
+        np.testing.assert_allclose(ln.get_ydata(), np.hypot(*(tr.control_points[:, i] - tr.targets).T))
+    assert len(horizontal_lines_at(e, 0.05)) == 1
+    acted = [ln for ln in f.lines if ln.get_label().startswith("filter changed the command")][0]
+    assert np.max(acted.get_ydata()) >= 1
+    assert f"({int(np.count_nonzero(tr.filter_status == 1))} robot-steps)" in acted.get_label()

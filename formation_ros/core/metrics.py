@@ -484,7 +484,10 @@ def filter_status_of(times: np.ndarray, poses: np.ndarray, law: LawParams, contr
 
 def score_poses(times: np.ndarray, poses: np.ndarray, names, scenario) -> Report:
     """Score robot poses ``(T, n, 3)`` of a :class:`~formation_ros.core.scenario.Scenario`: the
-    control points are computed with its offset ``d``, the bounds are its claims.
+    control points are computed with its offset ``d``, the bounds are its claims.  With a
+    term beyond the paper on, Theorem 1 allows the zero-order hold's second-order term
+    (:func:`hold_allowance`) and the safety filter's status is the law computed again on
+    the poses (:func:`filter_status_of`); the paper's law alone is scored as it always was.
 
     Runs are scored at the odometry instants (once per control period in lock-step and
     headless, at ``odom_rate`` in real time), which is also what a recording holds, so a
@@ -497,8 +500,13 @@ def score_poses(times: np.ndarray, poses: np.ndarray, names, scenario) -> Report
     if law.motion.moving:
         targets, C_dot = law.target_state(times)
         speed = np.hypot(C_dot[:, 0], C_dot[:, 1])
-    hold = hold_allowance(times, poses, law.control_point_offset,
-                          targets if targets is not None else np.broadcast_to(law.target, (len(times), 2)), speed)
+    hold = None  # the paper's law alone: |e_i| checked to float noise, as always
+    if law.spacing.active or law.safety.active or law.motion.moving:
+        # terms that keep robots moving along the circle: the zero-order hold's share allowed
+        with np.errstate(over="ignore", invalid="ignore"):
+            hold = hold_allowance(times, poses, law.control_point_offset,
+                                  targets if targets is not None else np.broadcast_to(law.target, (len(times), 2)),
+                                  speed)
     status = None
     if law.safety.active:
         q0 = control_point(scenario.initial_poses, law.control_point_offset)

@@ -143,7 +143,9 @@ def test_lockstep_agent_drops_a_silent_robot_after_the_timeout_and_takes_it_back
 
 @pytest.mark.realtime
 def test_realtime_agent_drops_a_robot_whose_odometry_stops(ros):
-    agent, pubs, cmds = agent_and_probe(ros, "realtime", control_rate=20.0, odom_timeout=5.0)
+    # the law on the measured poses (no prediction of its own pose forward)
+    agent, pubs, cmds = agent_and_probe(ros, "realtime", control_rate=20.0, odom_timeout=5.0,
+                                        delay_compensation=False)
     ex = ros.executor
     feeding = {"b": True, "c": True}
     poses = {"r": (2.0, 0.5, math.pi), "b": (1.5, -1.0, 0.3), "c": (-1.0, 1.0, -1.0)}
@@ -373,7 +375,8 @@ def test_realtime_agent_does_not_use_another_robots_stale_pose(ros):
     recording, an unsynchronised clock) is not used."""
     from formation_ros.core.law import control_one, control_point
 
-    agent, pubs, cmds = agent_and_probe(ros, "realtime", control_rate=20.0, odom_timeout=0.5)
+    agent, pubs, cmds = agent_and_probe(ros, "realtime", control_rate=20.0, odom_timeout=0.5,
+                                        delay_compensation=False)
     feeder = ros.probe("feeder")
     poses = {"r": (2.0, 0.5, math.pi), "b": (1.5, -1.0, 0.3), "c": (-1.0, 1.0, -1.0)}
 

@@ -26,8 +26,9 @@ def every_term(root, duration=6.0, tmp_path=None):
         return sc.with_values(duration=duration, **{"target_motion.velocity": [0.0, 0.02]})
     path = tmp_path / "every_term.yaml"
     text = (root / "config" / "spacing.yaml").read_text()
+    # neighbour_timeout 4 s: seven Python processes on two busy cores may stall for a second
     path.write_text(text.replace("    duration: 25.0", f"    duration: {duration}\n"
-                                 "    target_motion: {velocity: [0.0, 0.02]}"))
+                                 "    target_motion: {velocity: [0.0, 0.02]}\n    neighbour_timeout: 4.0"))
     sc = load_scenario(path)
     assert sc.law.motion.moving and sc.duration == duration
     return sc

@@ -18,6 +18,8 @@
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
   <!-- launch/formation.launch.py -->
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
@@ -27,6 +29,8 @@
   <exec_depend>mcap-ros2-support</exec_depend>
   <!-- formation-ros plot -->
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- Pillow: formation-ros animate writes GIFs with it (matplotlib needs it too) -->
+  <exec_depend>python3-pil</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>domain_coordinator</test_depend>

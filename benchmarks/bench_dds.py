@@ -6,7 +6,9 @@ SingleThreadedExecutor, both driven by ``spin_once`` loops):
 
 1. lock-step, 6 robots, one process: formation steps/s ÷ a raw ping-pong that sends
    the same messages per step (/clock + 6 Odometry out, 6 Twist + 6 PoseStamped back,
-   no law, no integration), and the paper scenario's real-time factor;
+   no law, no integration), and the paper scenario's real-time factor; then the cost of
+   what the agents show: steps/s with markers, trails, distances and diagnostics on
+   (``visualize``, ``diagnostics``) ÷ with both off (goal >= 0.9);
 2. real time, one process: achieved control rate ÷ commanded at 50 Hz for 6 robots,
    then the largest number of robots still at >= 0.95 of 50 Hz and of 10 Hz, next
    to the raw in-process message throughput (Twist, publish -> callback);
@@ -184,17 +186,63 @@ def scenario_file(n: int, rate: float, duration: float, mode: str, tmp: Path) ->
     return path
 
 
-def formation_lockstep(kind: str, steps: int) -> tuple[float, float]:
-    """(steps/s, real-time factor) of the paper scenario in lock-step, one process."""
+def formation_lockstep(kind: str, steps: int, view: bool | None = None, cpu: bool = False):
+    """(steps/s, real-time factor) of the paper scenario in lock-step, one process
+    (with ``cpu``, also the CPU time per step, in us, of the thread that spins every node:
+    what the work costs, whatever else the machine runs).  ``view``: markers, trails,
+    distances and diagnostics all on (True) or all off (False); None keeps the defaults
+    (diagnostics on, markers off)."""
     sc = load_scenario(ROOT / "config" / "paper.yaml")
     dur = steps / sc.control_rate
-    sc = sc.with_values(duration=dur)
+    sc = sc.with_values(duration=dur) if view is None else sc.with_values(duration=dur, visualize=view,
+                                                                          diagnostics=view)
     nodes = {}
     run_in_process(sc, RunOptions("lockstep", domain=next_domain(), executor=kind),
                    on_nodes=lambda sim, agents, ctx, ex: nodes.update(sim=sim))
     sim = nodes["sim"]
     wall = sim.wall_finished - sim.wall_started
+    if cpu:
+        return steps / wall, dur / wall, (sim.cpu_finished - sim.cpu_started) / steps * 1e6
     return steps / wall, dur / wall
+
+
+def view_code_share(kind: str, steps: int) -> float:
+    """The share of a lock-step run's wall time spent in the agents' view code (markers,
+    trails, distances, diagnostics: the calls the agent makes after its command, and the
+    diagnostics' wall timer), timed from inside: a floor of the cost, free of the noise of
+    comparing two runs on a busy machine."""
+    from formation_ros.nodes.diagnostics import AgentDiagnostics
+    from formation_ros.nodes.visualization import Visualizer
+
+    spent = [0.0]
+    originals = {}
+
+    def timed(cls, name):
+        fn = getattr(cls, name)
+        originals[(cls, name)] = fn
+
+        def wrapper(*a, **k):
+            t0 = time.perf_counter()
+            try:
+                return fn(*a, **k)
+            finally:
+                spent[0] += time.perf_counter() - t0
+        setattr(cls, name, wrapper)
+
+    for cls, name in ((Visualizer, "on_odometry"), (AgentDiagnostics, "on_odometry"),
+                      (AgentDiagnostics, "_on_timer")):
+        timed(cls, name)
+    try:
+        sc = load_scenario(ROOT / "config" / "paper.yaml")
+        sc = sc.with_values(duration=steps / sc.control_rate, visualize=True, diagnostics=True)
+        nodes = {}
+        run_in_process(sc, RunOptions("lockstep", domain=next_domain(), executor=kind),
+                       on_nodes=lambda sim, agents, ctx, ex: (nodes.update(sim=sim), spent.__setitem__(0, 0.0)))
+        sim = nodes["sim"]
+        return spent[0] / (sim.wall_finished - sim.wall_started)
+    finally:
+        for (cls, name), fn in originals.items():
+            setattr(cls, name, fn)
 
 
 def realtime_in_process(kind: str, n: int, rate: float, duration: float, tmp: Path) -> float:
@@ -289,6 +337,7 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=3, help="lock-step rounds (best kept)")
     ap.add_argument("--duration", type=float, default=6.0, help="seconds per real-time trial")
     ap.add_argument("--quick", action="store_true", help="fewer sizes in the searches")
+    ap.add_argument("--lockstep-only", action="store_true", help="only the lock-step measurements (1.)")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench_dds_"))
     sizes_in = [6, 12, 24, 48] if args.quick else [6, 12, 18, 24, 36, 48, 72, 96, 144, 192]
@@ -307,6 +356,25 @@ def main() -> None:
               f"(best of {args.rounds}), ratio {max(ours) / max(raws):.2f} (goal >= 0.7; per-round "
               f"{', '.join(f'{p:.2f}' for p in pairs)}); paper scenario real-time factor {max(rtfs):.1f}x "
               f"(goal >= 10)")
+        on, off, cpu_on, cpu_off = [], [], [], []
+        for _ in range(2 * args.rounds):  # interleaved, best of each
+            r = formation_lockstep(kind, args.steps, view=False, cpu=True)
+            off.append(r[0])
+            cpu_off.append(r[2])
+            r = formation_lockstep(kind, args.steps, view=True, cpu=True)
+            on.append(r[0])
+            cpu_on.append(r[2])
+        per = sorted(a / b for a, b in zip(on, off))
+        print(f"lock-step, 6 robots, markers + trails + distances + diagnostics on: {max(on):7.1f} steps/s, "
+              f"all off: {max(off):7.1f} steps/s (best of {len(on)}), ratio {max(on) / max(off):.2f} "
+              f"(goal >= 0.9; per-round {', '.join(f'{p:.2f}' for p in per)}, median {np.median(per):.2f}); "
+              f"CPU of the spinning thread per step: on {min(cpu_on):.0f} us, off {min(cpu_off):.0f} us "
+              f"(least of {len(on)}), ratio off/on {min(cpu_off) / min(cpu_on):.2f}")
+        shares = [view_code_share(kind, args.steps) for _ in range(3)]
+        print(f"time in the view code (timed inside the agents): {100 * min(shares):.1f} % of the run's wall time "
+              f"(least of 3; {', '.join(f'{100 * x:.1f}' for x in shares)} %)")
+        if args.lockstep_only:
+            continue
         thr = raw_throughput(kind)
         print(f"raw in-process throughput: {thr:9.0f} Twist msgs/s")
         r6 = realtime_in_process(kind, 6, 50.0, args.duration, tmp)

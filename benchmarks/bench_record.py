@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
 """The recorder against a bare ``mcap`` writer, and under a 10 000 messages/s load.
 
-1. Write path: the recorder's message handler (what its raw subscriptions call: stamp
-   read from the CDR bytes, channel registered on first use, chunked zstd write) fed the
+1. Write path: the recorder's message handler (what its raw subscriptions call with the
+   message's MessageInfo: times taken from it, channel registered on first use, chunked
+   zstd write) fed the
    same serialized Odometry/Twist bytes as a bare ``mcap.writer.Writer`` doing nothing
    else, same chunk size and compression, in the same run, alternated, best of 3.
    Ratio recorder / bare (goal >= 0.8).
@@ -86,11 +87,13 @@ def recorder_path(msgs, path: Path, domain: int) -> float:
     rclpy.init(context=ctx, domain_id=domain, args=[])
     try:
         node = RecorderNode(context=ctx, parameter_overrides=[
-            Parameter("robots", value=[f"robot_{i}" for i in range(6)]), Parameter("output", value=str(path))])
+            Parameter("robots", value=[f"robot_{i}" for i in range(6)]), Parameter("output", value=str(path)),
+            Parameter("mode", value="realtime")])
         handler = node._on_message
         t0 = time.perf_counter()
         for topic, type_name, data in msgs:
-            handler(topic, type_name, data)
+            now = time.time_ns()  # what rclpy hands the callback beside the bytes
+            handler(topic, type_name, data, {"source_timestamp": now, "received_timestamp": now})
         node.close()
         rate = len(msgs) / (time.perf_counter() - t0)
         node.destroy_node()

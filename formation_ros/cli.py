@@ -16,6 +16,7 @@ import sys
 from . import __version__
 from .core.scenario import load_scenario
 from .core.schema import Key, ScenarioError, check_value, nonnegative, positive
+from .animate import AnimateError
 from .recording.bag import BagError
 
 __all__ = ["main", "Progress", "print_report", "OPTIONS", "EXIT_CODES"]
@@ -215,7 +216,8 @@ def _cmd_run(args) -> int:
                           latency=args.latency, loss=args.loss, seed=args.seed,
                           allow_missing_agents=args.allow_missing_agents,
                           discovery_range=args.discovery_range, static_peers=tuple(args.static_peers or ()),
-                          start_progress=Progress("starting nodes", enabled=not args.quiet))
+                          start_progress=Progress("starting nodes", enabled=not args.quiet),
+                          visualize=not args.no_visualize)
         res = (run_processes if args.processes else run_in_process)(sc, opts)
     except RunError as err:
         print(f"formation-ros: error: {err}", file=sys.stderr)
@@ -256,6 +258,31 @@ def _cmd_plot(args) -> int:
     plot_run(args.output, run.times, q, run.names, sc.law, min_clearance=sc.min_clearance,
              title=args.title or f"{args.bag}: {len(run.names)} robots, recorded {run.mode}")
     print(f"plot: wrote {args.output}", file=sys.stderr)
+    return 0
+
+
+def _cmd_animate(args) -> int:
+    from .animate import animate_run
+    from .recording.recorded import load_recorded_run
+
+    run = load_recorded_run(args.bag)
+    sc = run.scenario
+    prog = Progress("animate", enabled=not args.quiet)
+    a = animate_run(args.output, run.times, run.poses, run.names, sc.law, min_clearance=sc.min_clearance,
+                    fps=args.fps, speed=args.speed, size=args.size,
+                    title=args.title if args.title is not None else f"{len(run.names)} robots, recorded {run.mode}",
+                    progress=prog)
+    print(f"animate: wrote {a.frames} frames ({run.times[-1]:.2f} s of the run at {args.speed:g}x, "
+          f"{args.fps:g} fps, {a.width}x{a.height}) to {args.output}", file=sys.stderr)
+    return 0
+
+
+def _cmd_layout(args) -> int:
+    from .layout import write_layout
+
+    sc = load_scenario(args.scenario)
+    write_layout(sc, args.output)
+    print(f"layout: wrote the Foxglove layout for {len(sc.names)} robots to {args.output}", file=sys.stderr)
     return 0
 
 
@@ -351,6 +378,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--duration", type=float, help="override the scenario's duration [s]")
     r.add_argument("-v", "--verbose", action="store_true", help="the nodes' INFO log lines too (default: warnings)")
     r.add_argument("--bag", metavar="FILE.mcap", help="record the run to this MCAP file (a recorder node)")
+    r.add_argument("--no-visualize", action="store_true",
+                   help="no markers, trails or distance topics (default: the agents publish them)")
     _common_report_options(r)
     r.add_argument("--latency", type=float, default=0.0, metavar="S",
                    help="realtime: a relay node delays every odometry message and command by S seconds")
@@ -375,6 +404,22 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("-o", "--output", required=True, metavar="FILE.png", help="PNG file to write")
     s.add_argument("--title", help="figure title")
     s.set_defaults(func=_cmd_plot)
+
+    s = sub.add_parser("animate", help="draw a recorded run as a moving picture (GIF, or MP4 with ffmpeg)")
+    s.add_argument("bag", help="MCAP file written by the recorder")
+    s.add_argument("-o", "--output", required=True, metavar="FILE.gif|FILE.mp4", help="file to write")
+    s.add_argument("--fps", type=float, default=10.0, help="frames per second of the picture (default 10)")
+    s.add_argument("--speed", type=float, default=2.0,
+                   help="seconds of the run per second of the picture (default 2)")
+    s.add_argument("--size", type=int, default=480, help="frame width and height in pixels (default 480)")
+    s.add_argument("--title", help="caption (default: robots and mode)")
+    s.add_argument("-q", "--quiet", action="store_true", help="no progress display")
+    s.set_defaults(func=_cmd_animate)
+
+    s = sub.add_parser("layout", help="write a Foxglove layout for a scenario's robots")
+    s.add_argument("scenario", help="scenario file (ROS 2 parameters YAML)")
+    s.add_argument("-o", "--output", required=True, metavar="FILE.json", help="layout file to write")
+    s.set_defaults(func=_cmd_layout)
 
     s = sub.add_parser("replay", help="republish a recording onto DDS with its original timing")
     s.add_argument("bag", help="MCAP file written by the recorder")
@@ -430,7 +475,7 @@ def main(argv: list[str] | None = None) -> int:
         except (OSError, ValueError):
             pass
         return 141
-    except BagError as err:
+    except (BagError, AnimateError) as err:
         print(f"formation-ros: error: {err}", file=sys.stderr)
         return 2
     except OSError as err:  # a file the user named cannot be read or written

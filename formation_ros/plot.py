@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from .core.law import LawParams
+from .core.visual import obstacle_clearance, target_distance  # re-exported: the plot's distances
 
 __all__ = ["plot_run", "obstacle_clearance", "target_distance"]
 
@@ -18,23 +19,6 @@ TITLES = (
     "Distance to the obstacle (paper Fig. 4)",
     "Distance to the target (paper Fig. 5)",
 )
-
-
-def obstacle_clearance(control_points: np.ndarray, law: LawParams) -> np.ndarray:
-    """``min_j (|q - O_j| - r_j)`` (m) for control points ``(..., 2)``: shape ``(...)``.
-
-    Negative inside an obstacle circle; ``+inf`` when the law has no obstacle.
-    """
-    q = np.asarray(control_points, dtype=float)
-    if law.obstacle_radii.size == 0:
-        return np.full(q.shape[:-1], np.inf)
-    diff = q[..., None, :] - law.obstacle_centers  # (..., m, 2)
-    return np.min(np.linalg.norm(diff, axis=-1) - law.obstacle_radii, axis=-1)
-
-
-def target_distance(control_points: np.ndarray, law: LawParams) -> np.ndarray:
-    """``|q - C|`` (m) for control points ``(..., 2)``: shape ``(...)``."""
-    return np.linalg.norm(np.asarray(control_points, dtype=float) - law.target, axis=-1)
 
 
 def _metres(x: float) -> str:

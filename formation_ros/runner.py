@@ -125,7 +125,9 @@ class RunOptions:
     without agents not matched within ``step_timeout`` instead of failing;
     ``discovery_range`` (LOCALHOST, SUBNET, SYSTEM_DEFAULT, OFF) and ``static_peers``: how
     the nodes find each other (``ROS_AUTOMATIC_DISCOVERY_RANGE``, ``ROS_STATIC_PEERS``;
-    default LOCALHOST unless the environment says otherwise)."""
+    default LOCALHOST unless the environment says otherwise); ``visualize``: the agents
+    publish markers, trails and distances (default: the scenario's ``visualize``, off
+    unless set; ``formation-ros run`` turns it on)."""
 
     mode: str | None = None
     domain: int | None = None
@@ -141,6 +143,7 @@ class RunOptions:
     allow_missing_agents: bool = False
     discovery_range: str | None = None
     static_peers: tuple[str, ...] = ()
+    visualize: bool | None = None
 
     @property
     def relayed(self) -> bool:
@@ -189,9 +192,10 @@ def plan_nodes(scenario: Scenario, mode: str, bag: str | None = None, simulator:
     if not simulator and mode == "lockstep":
         raise ScenarioError("mode", "real robots (no simulator) run in realtime, not lockstep")
     opts = options or RunOptions()
+    view = {} if opts.visualize is None else {"visualize": bool(opts.visualize)}
     nodes = []
     if bag is not None:
-        rec = {"mode": mode, "output": str(bag)}
+        rec = {"mode": mode, "output": str(bag), **view}
         if scenario.path:
             rec["scenario_file"] = str(Path(scenario.path).resolve())
         nodes.append(NodeSpec("recorder", parameters=rec))
@@ -200,7 +204,7 @@ def plan_nodes(scenario: Scenario, mode: str, bag: str | None = None, simulator:
                                                    "loss": opts.loss, "seed": opts.seed,
                                                    "prefix": RELAY_PREFIX}))
     for name in scenario.names:
-        agent = {"mode": mode, "use_sim_time": mode == "lockstep"}
+        agent = {"mode": mode, "use_sim_time": mode == "lockstep", **view}
         if not simulator and scenario.shared["pose_source"] == "odom":
             agent["odom_origin"] = list(scenario.simulator[f"initial_poses.{name}"])
         remaps = ({"odom": f"{RELAY_PREFIX}/{name}/odom", "cmd_vel": f"{RELAY_PREFIX}/{name}/cmd_vel"}
@@ -332,7 +336,8 @@ def run_in_process(scenario: Scenario, options: RunOptions | None = None,
                 values = {**_file_values(scenario, spec.executable), **spec.parameters}
                 kwargs = {}
                 if spec.executable == "recorder":
-                    values = {**scenario.recorder, "robots": list(scenario.names),
+                    shared = {k: scenario.shared[k] for k in ("visualize", "diagnostics", "obstacles.radius")}
+                    values = {**scenario.recorder, **shared, "robots": list(scenario.names),
                               "cmd_vel_type": scenario.shared["cmd_vel_type"], **spec.parameters}
                     values.pop("scenario_file", None)
                     kwargs = dict(scenario_text=scenario.text, scenario_path=scenario.path)
@@ -393,7 +398,9 @@ def run_in_process(scenario: Scenario, options: RunOptions | None = None,
 
 
 def _drain(ex, ctx, recorder, sim, agents, timeout: float = 5.0) -> None:
-    """Spin until the recorder holds every odometry message, command and pose that was sent."""
+    """Spin until the recorder holds every odometry message, command and pose that was
+    sent, and every robot-marker array and diagnostics report the agents sent."""
+    from .nodes.interfaces import DIAGNOSTICS_TOPIC, MARKERS_TOPIC
     from .nodes.process import spin_until
 
     counts = recorder.writer.counts
@@ -401,7 +408,10 @@ def _drain(ex, ctx, recorder, sim, agents, timeout: float = 5.0) -> None:
     def complete():
         return (all(counts.get(f"/{r}/odom", 0) >= sim.odom_sent[i] for i, r in enumerate(sim.names))
                 and all(counts.get(f"/{r}/{t}", 0) >= a.commands_sent
-                        for r, a in zip(sim.names, agents) for t in ("cmd_vel", "pose")))
+                        for r, a in zip(sim.names, agents) for t in ("cmd_vel", "pose"))
+                and counts.get(MARKERS_TOPIC, 0) >= sum(a.visual.published for a in agents)
+                and (DIAGNOSTICS_TOPIC not in recorder.subscriptions_by_topic
+                     or counts.get(DIAGNOSTICS_TOPIC, 0) >= sum(a.diagnostics.sent for a in agents)))
 
     if not spin_until(ex, complete, ctx, timeout=timeout):
         print(f"formation-ros: warning: the recorder missed messages within {timeout:g} s", file=sys.stderr)

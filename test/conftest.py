@@ -85,6 +85,25 @@ def module_domain():
         yield d
 
 
+@pytest.fixture(scope="session")
+def paper_view_bag(paper_path, tmp_path_factory):
+    """The paper scenario in lock-step over DDS as `formation-ros run --bag` records it
+    (markers, trails, distances, diagnostics), plus /rosout and /parameter_events (the
+    recorder's ``rosout``) and INFO log lines: (bag path, RunResult).  Shared by the
+    Foxglove, layout and animation tests."""
+    import yaml
+
+    from formation_ros.core.scenario import parse_scenario
+    from formation_ros.runner import RunOptions, run_in_process
+
+    text = paper_path.read_text() + "recorder:\n  ros__parameters:\n    rosout: true\n"
+    sc = parse_scenario(yaml.safe_load(text), text=text, path=str(paper_path))
+    bag = tmp_path_factory.mktemp("view") / "paper.mcap"
+    with reserved_domain() as d:
+        res = run_in_process(sc, RunOptions("lockstep", domain=d, bag=str(bag), visualize=True, log_level="info"))
+    return bag, res
+
+
 @pytest.fixture()
 def ros_context(domain_id):
     """A private, initialised rclpy Context on this test's domain."""

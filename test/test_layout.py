@@ -32,7 +32,8 @@ def pure_modules(room):
 @pytest.mark.processes
 def test_core_and_recording_import_and_score_a_bag_without_ros(tmp_path, paper):
     """Every module of core/ and recording/ imports with ROS made unimportable, and a real
-    recording (written here with rclpy) is read, decoded and scored there."""
+    recording (written here with rclpy) is read, decoded, scored and animated there (what
+    ``report``, ``plot`` and ``animate`` do), and a Foxglove layout is written."""
     from helpers import odom_msg
     from rclpy.serialization import serialize_message
 
@@ -56,12 +57,17 @@ def test_core_and_recording_import_and_score_a_bag_without_ros(tmp_path, paper):
     assert "formation_ros.core.law.pipeline" in modules and "formation_ros.recording.recorded" in modules
     script = NO_ROS + f"""
 import importlib, json
-for m in {modules!r} + ["formation_ros.core", "formation_ros.recording", "formation_ros.plot"]:
+for m in {modules!r} + ["formation_ros.core", "formation_ros.recording", "formation_ros.plot",
+                         "formation_ros.animate", "formation_ros.layout"]:
     importlib.import_module(m)
+from formation_ros.animate import animate_run
 from formation_ros.core.metrics import score_poses
+from formation_ros.layout import write_layout
 from formation_ros.recording.recorded import load_recorded_run
 run = load_recorded_run({str(bag)!r})
 rep = score_poses(run.times, run.poses, run.names, run.scenario)
+a = animate_run({str(tmp_path / "run.gif")!r}, run.times, run.poses, run.names, run.scenario.law, fps=2, speed=5)
+write_layout(run.scenario, {str(tmp_path / "layout.json")!r})
 print(json.dumps(rep.to_dict()))
 from formation_ros.cli import main  # the command line's report and plot, too
 assert main(["report", {str(bag)!r}, "--strict"]) == 0, "report"
@@ -71,6 +77,12 @@ assert not any(name.split(".")[0] in {ROS_MODULES!r} for name in sys.modules)
     r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     import json
+
+    from PIL import Image
+
+    with Image.open(tmp_path / "run.gif") as im:
+        assert im.n_frames == 11  # 25 s at 5x, 2 fps
+    assert "/robot_0/trail" in (tmp_path / "layout.json").read_text()
 
     from formation_ros.core.metrics import score_poses
 

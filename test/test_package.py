@@ -20,6 +20,9 @@ KEYS = {
     "yaml": "python3-yaml", "mcap": "mcap-ros2-support", "mcap_ros2": "mcap-ros2-support",
     "matplotlib": "python3-matplotlib", "pytest": "python3-pytest", "domain_coordinator": "domain_coordinator",
     "rosbags": "python3-rosbags-pip", "ament_index_python": "ament_index_python",
+    # issue #9 (not looked up in ros/rosdistro from here: common_interfaces' packages, and
+    # rosdep's key for Pillow)
+    "visualization_msgs": "visualization_msgs", "diagnostic_msgs": "diagnostic_msgs", "PIL": "python3-pil",
 }
 #: Imported but not a dependency: lark is imported only to silence its warnings, when rclpy
 #: brought it (nodes/interfaces.py); helpers is the tests' own module.

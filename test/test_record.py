@@ -50,10 +50,12 @@ def test_file_is_ros2_mcap_with_schemas_qos_and_scenario(recorded, paper, paper_
                             "geometry_msgs/msg/PoseStamped", "rosgraph_msgs/msg/Clock"}
     assert all(s.encoding == "ros2msg" for s in schemas.values())
     odom_def = schemas["nav_msgs/msg/Odometry"].data.decode()
-    for dep in ("std_msgs/msg/Header", "geometry_msgs/msg/PoseWithCovariance", "geometry_msgs/msg/Twist",
-                "builtin_interfaces/msg/Time", "geometry_msgs/msg/Quaternion"):
-        assert f"{'=' * 80}\nMSG: {dep}\n" in odom_def, dep
+    for dep in ("std_msgs/Header", "geometry_msgs/PoseWithCovariance", "geometry_msgs/Twist",
+                "builtin_interfaces/Time", "geometry_msgs/Quaternion"):  # named as the fields name them
+        assert f"\n{'=' * 80}\nMSG: {dep}\n" in odom_def, dep
+    assert "MSG: std_msgs/msg/" not in odom_def
     topics = {c.topic: c for c in summary.channels.values()}
+    assert "/rosout" not in topics and "/parameter_events" not in topics  # only when asked (rosout: true)
     for r in paper.names:
         for t in ("cmd_vel", "odom", "pose"):
             ch = topics[f"/{r}/{t}"]
@@ -61,6 +63,7 @@ def test_file_is_ros2_mcap_with_schemas_qos_and_scenario(recorded, paper, paper_
             qos = yaml.safe_load(ch.metadata["offered_qos_profiles"])
             assert isinstance(qos, list) and qos[0]["reliability"] == "reliable"
             assert qos[0]["durability"] == "volatile" and set(qos[0]["deadline"]) == {"sec", "nsec"}
+            assert ch.metadata["topic_type_hash"].startswith("RIHS01_") and "topic_type" not in ch.metadata
     scen = [a for a in attachments if a.name == "scenario.yaml"]
     assert len(scen) == 1 and scen[0].data.decode() == paper_path.read_text()
     assert metadata["formation_ros"]["version"] and metadata["formation_ros"]["mode"] == "lockstep"
@@ -117,10 +120,12 @@ def test_mcap_ros2_decodes_every_message(recorded):
             n += 1
             if channel.topic == "/robot_2/cmd_vel":
                 twists.append((decoded.linear.x, decoded.angular.z))
-            if schema.name == "nav_msgs/msg/Odometry":
-                assert message.publish_time == decoded.header.stamp.sec * 10**9 + decoded.header.stamp.nanosec
-            if schema.name == "geometry_msgs/msg/Twist":
-                assert message.publish_time == message.log_time  # no stamp: the receive time
+            if channel.topic == "/clock":  # lock-step: the log time is the simulated time
+                assert message.log_time == decoded.clock.sec * 10**9 + decoded.clock.nanosec
+            if schema.name == "nav_msgs/msg/Odometry":  # at most one step behind its /clock
+                stamp = decoded.header.stamp.sec * 10**9 + decoded.header.stamp.nanosec
+                assert stamp - 20_000_000 <= message.log_time <= stamp
+            assert message.publish_time > 10**18  # the DDS source timestamp: wall time, not simulated
     assert n == len(read_bag(bag).messages) > 20000
     assert twists == ours["/robot_2/cmd_vel"]
 
@@ -372,6 +377,10 @@ def test_processes_run_with_bag_then_report_gives_the_same_json(paper_path, tmp_
     assert "recorder: wrote" in live.stderr
     rec = cli("report", str(bag), "--json")
     assert rec.returncode == 0, rec.stderr
+    # `run` shows the run: the agent processes publish their markers, the recorder has them
+    contents = read_bag(bag)
+    assert {"/formation/scene", "/formation/markers", "/robot_4/trail", "/diagnostics"} <= set(contents.channels)
+    assert sum(1 for m in contents.messages if m.topic == "/formation/markers") >= 6 * 120  # 126 each at 5 Hz
     a, b = json.loads(live.stdout), json.loads(rec.stdout)
     for x, y in zip(a["robots"], b["robots"]):
         for k in ("min_clearance", "final_radius_error", "convergence_time"):
@@ -449,3 +458,71 @@ def test_unwritable_outputs_are_one_line_errors(recorded, tmp_path):
         assert r.returncode == 2, r.stderr
         assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
         assert "/nonexistent_dir/x" in r.stderr
+
+
+@pytest.mark.realtime
+def test_replay_of_a_lockstep_bag_follows_simulated_time(recorded, ros_context):
+    """A lock-step recording's time line is its /clock: played at rate 25, the 25 s of
+    simulated time take 1 s, each odometry arrives at its stamp / 25, and the /clock the
+    replay publishes (``clock``) is the bag's simulated time, 0 to 25 s."""
+    from nav_msgs.msg import Odometry
+    from rclpy.node import Node
+    from rosgraph_msgs.msg import Clock
+
+    from formation_ros.nodes.interfaces import CLOCK_QOS
+    from formation_ros.nodes.process import make_executor
+    from formation_ros.nodes.replay import Replayer
+
+    bag = read_bag(recorded[0])
+    sink = Node("sink", context=ros_context)
+    got, clocks = [], []
+    sink.create_subscription(Odometry, "/robot_0/odom",
+                             lambda m: got.append((m.header.stamp.sec * 10**9 + m.header.stamp.nanosec,
+                                                   time.monotonic())), 100)
+    sink.create_subscription(Clock, "/clock", lambda m: clocks.append(m.clock.sec * 10**9 + m.clock.nanosec),
+                             CLOCK_QOS)
+    src = Node("replay", context=ros_context)
+    replayer = Replayer(src, bag, rate=25.0, topics=["/robot_0/odom"], clock=True, clock_rate=50.0)
+    assert replayer.duration == pytest.approx(25.0, abs=0.021)  # simulated seconds, not wall
+    ex = make_executor("events", ros_context)
+    ex.add_node(sink)
+    stop = threading.Event()
+    spinner = threading.Thread(target=lambda: [ex.spin_once(timeout_sec=0.01) for _ in iter(stop.is_set, True)])
+    spinner.start()
+    try:
+        assert replayer.wait_for_subscribers(10.0, ros_context.ok)
+        deadline = time.monotonic() + 10
+        while not sink.count_publishers("/robot_0/odom") or not sink.count_publishers("/clock"):
+            assert time.monotonic() < deadline
+            time.sleep(0.01)
+        t0 = time.monotonic()
+        assert replayer.play(ros_context.ok)
+        wall = time.monotonic() - t0
+        deadline = time.monotonic() + 10
+        while len(got) < 1251 and time.monotonic() < deadline:
+            time.sleep(0.01)
+    finally:
+        stop.set()
+        spinner.join(5)
+        sink.destroy_node()
+        src.destroy_node()
+    # 25 s of simulated time at rate 25 (the wall receive times would have been 1-2 s in all)
+    assert len(got) == 1251 and 0.95 < wall < 2.0, wall
+    stamps = np.array([s for s, _ in got]) * 1e-9
+    rx = np.array([t for _, t in got])
+    err = np.abs((rx - rx[0]) - (stamps - stamps[0]) / 25.0)
+    assert np.median(err) < 0.01 and np.percentile(err, 95) < 0.05 and np.max(err) < 0.3, \
+        (np.median(err), np.max(err))
+    assert clocks and clocks == sorted(clocks)
+    assert 0 <= clocks[0] <= 10**9 and clocks[-1] == pytest.approx(25e9, abs=2e7)  # the bag's 0..25 s
+
+
+@pytest.mark.processes
+def test_run_no_visualize_records_no_markers(paper_path, tmp_path, domain_id):
+    bag = tmp_path / "plain.mcap"
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+    r = cli("run", str(paper_path), "--duration", "2", "--no-visualize", "--bag", str(bag), "-q", env=env)
+    assert r.returncode == 0, r.stderr
+    channels = set(read_bag(bag).channels)
+    assert "/diagnostics" in channels and "/robot_0/odom" in channels  # diagnostics stay (default on)
+    assert not channels & {"/formation/scene", "/formation/markers", "/robot_0/trail", "/robot_0/target_distance"}

@@ -14,8 +14,9 @@ Tables, by who reads them:
   the pure core;
 - :data:`SIMULATOR_KEYS`: the simulated robots (pure: the headless simulation reads them
   too);
-- :data:`NODE_KEYS`, :data:`SIMULATOR_NODE_KEYS`, :data:`RECORDER_KEYS`: settings only the
-  ROS side reads (domain, start gating, trajectory file, the recorder).  They are still
+- :data:`NODE_KEYS`, :data:`VIEW_KEYS`, :data:`SIMULATOR_NODE_KEYS`, :data:`RECORDER_KEYS`:
+  settings only the ROS side reads (domain, what the agents show, start gating,
+  trajectory file, the recorder).  They are still
   listed here so that a scenario file is checked whole, on a machine without ROS.
 
 Bad input raises :class:`ScenarioError` (a ``ValueError``) whose message is one line
@@ -34,7 +35,7 @@ from .law import LawParams, control_point
 
 __all__ = [
     "cmd_timeout_of", "ScenarioError", "Key", "MODES", "INHERIT",
-    "LAW_KEYS", "RUN_KEYS", "SHARED_KEYS", "SIMULATOR_KEYS", "NODE_KEYS", "SIMULATOR_NODE_KEYS",
+    "LAW_KEYS", "RUN_KEYS", "VIEW_KEYS", "SHARED_KEYS", "SIMULATOR_KEYS", "NODE_KEYS", "SIMULATOR_NODE_KEYS",
     "RECORDER_KEYS", "POSE_KEY", "AGENT_KEYS", "SIMULATOR_NODE_PARAMS", "TOPIC_KEYS", "AGENT_TOPIC_KEYS",
     "SIMULATOR_TOPIC_KEYS", "CMD_VEL_TYPES", "RELIABILITIES", "POSE_SOURCES", "QOS_TOPICS",
     "flatten", "check_value", "path_problem", "read_keys", "apply_rules", "validate", "pose_key_of", "law_params_from", "substeps_of", "positive", "nonnegative",
@@ -209,8 +210,33 @@ TOPIC_KEYS: dict[str, Key] = {
                             "(its namespace); a relative name is in that namespace", "a topic name"),
 }
 
+#: What the agents show while they run (ROS-only settings of the shared section): markers,
+#: trails and distances for RViz and Foxglove, and /diagnostics.
+VIEW_KEYS: dict[str, Key] = {
+    "visualize": Key("bool", False, None, "",
+                     "publish markers (/formation/scene, /formation/markers), each robot's trail "
+                     "(/<r>/trail) and distances (/<r>/target_distance, /<r>/obstacle_clearance); "
+                     "`formation-ros run` turns it on", "true or false"),
+    "visualization_rate": Key("float", 5.0, positive, "Hz",
+                              "rate of the markers, trails and distances, on the odometry stamps "
+                              "(simulated time in lock-step)", "> 0"),
+    "trail_length": Key("int", 1000, lambda x: None if x >= 2 else "must be >= 2", "",
+                        "points kept in each robot's trail (the oldest go)", ">= 2 (an integer)"),
+    "trail_spacing": Key("float", 0.01, nonnegative, "m",
+                         "a trail point is added (at most one per visualization period) once the control point "
+                         "moved this far", ">= 0"),
+    "marker_scale": Key("float", 0.05, positive, "m",
+                        "size of a robot's markers (control point sphere; the heading arrow is 3x)", "> 0"),
+    "diagnostics": Key("bool", True, None, "",
+                       "publish each agent's status on /diagnostics (diagnostic_msgs/DiagnosticArray)",
+                       "true or false"),
+    "diagnostics_rate": Key("float", 1.0, positive, "Hz",
+                            "rate of /diagnostics, on the odometry stamps, and on wall time when "
+                            "odometry stops", "> 0"),
+}
+
 #: The shared section (``/**``) of a scenario file.
-SHARED_KEYS: dict[str, Key] = {**LAW_KEYS, **RUN_KEYS, **NODE_KEYS, **TOPIC_KEYS}
+SHARED_KEYS: dict[str, Key] = {**LAW_KEYS, **RUN_KEYS, **NODE_KEYS, **TOPIC_KEYS, **VIEW_KEYS}
 
 POSE_KEY = Key("pose", None, None, "m, m, rad", "start pose [x, y, theta] of each robot in robots", "finite")
 
@@ -263,6 +289,9 @@ RECORDER_KEYS: dict[str, Key] = {
                         "the open chunk is closed and written at least this often (what a SIGKILL can lose)",
                         "> 0"),
     "compression": Key("string", "zstd", _compression, "", "chunk compression", "zstd, lz4 or none"),
+    "rosout": Key("bool", False, None, "",
+                  "also record /rosout (every node's log lines, kept 10 s for a late subscriber) and "
+                  "/parameter_events (parameter changes once matched)", "true or false"),
 }
 
 #: What an agent node declares and may change live: the law, its own timing, and the
@@ -273,6 +302,7 @@ AGENT_KEYS: dict[str, Key] = {
     "odom_origin": Key("pose", [0.0, 0.0, 0.0], None, "m, m, rad",
                        "the robot's pose in the world frame where its odometry reads (0, 0, 0), i.e. its "
                        "start pose: the odom -> world transform (pose_source odom)", "finite"),
+    **VIEW_KEYS,  # what it shows
 }
 
 #: What an agent node declares read-only (its topics are made once).

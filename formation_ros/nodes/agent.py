@@ -19,6 +19,10 @@ stamp is older than the newest one seen (``out_of_order``), or, in real time, wh
 stamp is older than ``odom_timeout`` by this node's clock (``stale``: a replayed recording,
 or clocks that are not synchronised).
 
+What it shows (shared modules): with ``visualize``, markers, its trail and its distances
+(:mod:`~formation_ros.nodes.visualization`); with ``diagnostics`` (default), its status on
+``/diagnostics`` (:mod:`~formation_ros.nodes.diagnostics`).
+
 Modes (parameter ``mode``):
 
 - ``realtime``: a timer at ``control_rate`` turns the latest pose into a command.
@@ -48,14 +52,17 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 
 from ..core.frames import compose, is_identity
-from ..core.law import control_one, control_point, side_sign
+from ..core.health import AgentState
+from ..core.law import control_one, control_point, side_sign, terms_one
 from ..core.prediction import CommandLog, predict
 from ..core.schema import AGENT_KEYS, AGENT_TOPIC_KEYS, ScenarioError, law_from_valid
 from ..core.unicycle import planar_pose, yaw_to_quaternion
+from .diagnostics import AgentDiagnostics
 from .graph import PublisherWatch
 from .interfaces import CmdVel, odom_pose, stamp_ns, topic_qos
 from .params import LiveParameters, load_parameters
 from .process import quiet_at_shutdown
+from .visualization import Visualizer
 
 __all__ = ["AgentNode", "main", "AGENT_KEYS", "AGENT_TOPIC_KEYS", "world_pose_topic"]
 
@@ -96,6 +103,8 @@ class AgentNode(Node):
         self.dropped = 0  # pose messages with a non-finite field
         self.out_of_order = 0  # pose messages stamped before the newest one seen
         self.stale = 0  # realtime: pose messages stamped more than odom_timeout ago
+        self._drops_reported = 0  # of the pose messages ignored, how many a diagnostics report told
+        self.odom_rx_monotonic = None  # wall time of the latest accepted pose (diagnostics)
         self.commands_sent = 0
         self.zero_on_stop = 0  # zero commands published by stop_robot
         self.first_command_at = self.last_command_at = None  # monotonic s, for rate measurements
@@ -125,6 +134,12 @@ class AgentNode(Node):
                 raise ScenarioError("world_pose_topic", f"{topic!r} is the agent's own pose output")
         # warns of a second source on the robot's pose and command topics
         self.publisher_watch = PublisherWatch(self, [self.pose_sub.topic_name, self.cmd_pub.topic_name])
+        self._view_due = -math.inf  # pose stamp (ns) of the next marker or diagnostics report
+        self._last_stamp = -math.inf
+        self.visual = Visualizer(self, self.robot)
+        self.visual.configure(values, self.law, self._frame)
+        self.diagnostics = AgentDiagnostics(self, self.robot, self.health_state, lambda: self.law)
+        self.diagnostics.configure(values)
         self.timer = None
         self._start_timer(values["control_rate"])
         self.parameters = LiveParameters(self, AGENT_KEYS, values, self._apply_parameters)
@@ -152,6 +167,13 @@ class AgentNode(Node):
             self.sign = self._side_sign(self.pose)  # new problem: sides from where the robot is now
         if rate_changed:
             self._start_timer(new["control_rate"])
+        shown = {"visualize", "visualization_rate", "trail_length", "trail_spacing", "marker_scale",
+                 "target", "circle_radius", "obstacles.x", "obstacles.y", "obstacles.radius", "control_point_offset"}
+        if shown & set(changed):  # the scene is sent again
+            self.visual.configure(new, law, self._frame)
+        if {"diagnostics", "diagnostics_rate"} & set(changed):
+            self.diagnostics.configure(new)
+        self._view_due = -math.inf
         self.get_logger().info("parameters updated: " + ", ".join(changed))
 
     # -- poses in ------------------------------------------------------------------
@@ -222,6 +244,7 @@ class AgentNode(Node):
             self._frame = header.frame_id or "world"
         self.pose = pose
         self._stamp = header.stamp
+        self.odom_rx_monotonic = time.monotonic()
         if self.sign is None:
             self.sign = self._side_sign(pose)
             self.get_logger().info(
@@ -231,6 +254,7 @@ class AgentNode(Node):
             if stamp != self._answered:
                 self._answered = stamp
                 self.publish_command()
+            self._show(header, stamp)
             return
         self.last_odom_rx = self.get_clock().now()
         # the link's latency, measured on this message: its stamp against its arrival
@@ -238,6 +262,23 @@ class AgentNode(Node):
         if self.stopped:
             self.stopped = False
             self.get_logger().info("poses are back: resuming")
+        self._show(header, stamp)
+
+    def _show(self, header, stamp: int) -> None:
+        """After the command (what is shown never delays it): markers, trail, distances and
+        diagnostics when due, one comparison between reports."""
+        if self._frame != self.visual.frame:  # the markers and trail follow the pose's frame
+            self.visual.configure(self.parameters.values, self.law, self._frame)
+            self._view_due = -math.inf
+        if stamp < self._last_stamp:  # time went back (a new run): the views start again
+            self.visual.restart()
+            self.diagnostics.restart()
+            self._view_due = -math.inf
+        self._last_stamp = stamp
+        if stamp >= self._view_due:
+            self.visual.on_odometry(header.stamp, stamp, self.pose, self.sign)
+            self.diagnostics.on_odometry(stamp)
+            self._view_due = min(self.visual.due_ns(), self.diagnostics.due_ns())
 
     # -- commands out --------------------------------------------------------------
     @quiet_at_shutdown
@@ -321,6 +362,23 @@ class AgentNode(Node):
         (out of order, stale), commands sent."""
         return {"dropped": self.dropped, "ignored": self.out_of_order + self.stale,
                 "commands_sent": self.commands_sent}
+
+    def health_state(self) -> AgentState:
+        """What the diagnostics report: see :class:`~formation_ros.core.health.AgentState`."""
+        terms = None
+        if self.pose is not None:
+            terms = terms_one(*self.pose, self.sign, self.law)
+        age = None if self.odom_rx_monotonic is None else time.monotonic() - self.odom_rx_monotonic
+        ignored = self.dropped + self.out_of_order + self.stale
+        new = ignored - self._drops_reported
+        self._drops_reported = ignored
+        return AgentState(robot=self.robot, mode=self.mode, odom_timeout=self.odom_timeout, odom_age=age,
+                          stopped=self.stopped, dropped=ignored, new_drops=new,
+                          commands_sent=self.commands_sent, terms=terms, sign=tuple(self.sign or ()))
+
+    def outgoing(self) -> list:
+        """Publishers whose last messages a recorder must still get at the end."""
+        return [self.cmd_pub, self.pose_pub] + self.visual.publishers() + self.diagnostics.publishers()
 
     def destroy_node(self):
         if not self._stopped_on_exit:

@@ -39,10 +39,12 @@ from ..core.unicycle import planar_pose, yaw_to_quaternion
 
 __all__ = [
     "topic_qos", "cmd_vel_class", "cmd_vel_type_name", "CmdVel",
-    "CLOCK_QOS", "LATCHED_QOS", "QOS",
-    "odom_topic", "cmd_topic", "pose_topic", "CLOCK_TOPIC", "READY_TOPIC",
+    "CLOCK_QOS", "LATCHED_QOS", "MARKER_QOS", "DIAGNOSTICS_QOS", "QOS",
+    "odom_topic", "cmd_topic", "pose_topic", "trail_topic", "target_distance_topic", "clearance_topic",
+    "CLOCK_TOPIC", "READY_TOPIC", "SCENE_TOPIC", "MARKERS_TOPIC", "DIAGNOSTICS_TOPIC", "ROSOUT_TOPIC",
+    "PARAMETER_EVENTS_TOPIC", "LATCHED_TOPICS",
     "stamp_ns", "ns_stamp", "seconds_stamp", "odom_pose", "set_planar_pose", "formation_topics",
-    "message_class", "twist_of",
+    "message_class", "twist_of", "view_topics", "quiet_events",
 ]
 
 def topic_qos(values, topic: str, role: str) -> QoSProfile:
@@ -100,9 +102,24 @@ CLOCK_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 #: Reliable, keep-last 10: what ``auto`` gives every publisher (and what a probe in a test uses).
 QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+#: Markers of the robots, trails and distances (keep-last 10, reliable, volatile); the
+#: static scene is latched (:data:`LATCHED_QOS`) so that a viewer started later still gets it.
+MARKER_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+#: ``/diagnostics`` (as diagnostic_updater: reliable, volatile).
+DIAGNOSTICS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 CLOCK_TOPIC = "/clock"
 READY_TOPIC = "/recorder/ready"
+#: visualization_msgs/MarkerArray, latched: target circle, obstacles, lines C-O (every agent).
+SCENE_TOPIC = "/formation/scene"
+#: visualization_msgs/MarkerArray: per robot (namespace = its name) control point, heading, side.
+MARKERS_TOPIC = "/formation/markers"
+DIAGNOSTICS_TOPIC = "/diagnostics"
+ROSOUT_TOPIC = "/rosout"
+PARAMETER_EVENTS_TOPIC = "/parameter_events"
+#: Topics whose publishers are latched (transient local): a recorder asks the same, to get
+#: what was published before it matched.
+LATCHED_TOPICS = frozenset({SCENE_TOPIC, ROSOUT_TOPIC})
 
 
 def odom_topic(robot: str) -> str:
@@ -115,6 +132,32 @@ def cmd_topic(robot: str) -> str:
 
 def pose_topic(robot: str) -> str:
     return f"/{robot}/pose"
+
+
+def quiet_events():
+    """Event callbacks for the publishers of what is shown: none.  rclpy gives every
+    publisher two default QoS-event handlers (incompatible QoS, incompatible type), each a
+    waitable that a SingleThreadedExecutor visits on every spin: for the six view
+    publishers of each agent that costs a lock-step run more than the views themselves.
+    A subscriber asking for incompatible QoS is still warned, on its own side."""
+    from rclpy.event_handler import PublisherEventCallbacks
+
+    return PublisherEventCallbacks(use_default_callbacks=False)
+
+
+def trail_topic(robot: str) -> str:
+    """nav_msgs/Path: the last points of the robot's control point."""
+    return f"/{robot}/trail"
+
+
+def target_distance_topic(robot: str) -> str:
+    """std_msgs/Float64: |q - C| (m), the paper's Fig. 5."""
+    return f"/{robot}/target_distance"
+
+
+def clearance_topic(robot: str) -> str:
+    """std_msgs/Float64: min_j |q - O_j| - r_j (m), the paper's Fig. 4."""
+    return f"/{robot}/obstacle_clearance"
 
 
 def ns_stamp(ns: int) -> TimeMsg:
@@ -140,16 +183,37 @@ def set_planar_pose(pose, x: float, y: float, theta: float) -> None:
     _, _, o.z, o.w = yaw_to_quaternion(theta)
 
 
-def formation_topics(robots, cmd_vel_type: str = "twist") -> dict[str, str]:
-    """The topics a formation run publishes, with their types."""
+def view_topics(robots, visualize: bool = True, diagnostics: bool = True, obstacles: bool = True) -> dict[str, str]:
+    """The topics the agents publish to be looked at (see :func:`formation_topics`)."""
+    out = {}
+    if visualize:
+        out[SCENE_TOPIC] = out[MARKERS_TOPIC] = "visualization_msgs/msg/MarkerArray"
+        for r in robots:
+            out[trail_topic(r)] = "nav_msgs/msg/Path"
+            out[target_distance_topic(r)] = "std_msgs/msg/Float64"
+            if obstacles:
+                out[clearance_topic(r)] = "std_msgs/msg/Float64"
+    if diagnostics:
+        out[DIAGNOSTICS_TOPIC] = "diagnostic_msgs/msg/DiagnosticArray"
+    return out
+
+
+def formation_topics(robots, cmd_vel_type: str = "twist", visualize: bool = False, diagnostics: bool = False, rosout: bool = False,
+                     obstacles: bool = True) -> dict[str, str]:
+    """The topics a formation run publishes, with their types: per robot ``cmd_vel``,
+    ``odom``, ``pose``, and ``/clock``; with ``visualize`` the markers, trails and
+    distances (``obstacles``: the scenario has obstacles, so clearances exist), with
+    ``diagnostics`` ``/diagnostics``, with ``rosout`` ``/rosout`` and ``/parameter_events``."""
     out = {}
     for r in robots:
         out[cmd_topic(r)] = cmd_vel_type_name(cmd_vel_type)
         out[odom_topic(r)] = "nav_msgs/msg/Odometry"
         out[pose_topic(r)] = "geometry_msgs/msg/PoseStamped"
     out[CLOCK_TOPIC] = "rosgraph_msgs/msg/Clock"
-    out["/rosout"] = "rcl_interfaces/msg/Log"
-    out["/parameter_events"] = "rcl_interfaces/msg/ParameterEvent"
+    out.update(view_topics(robots, visualize, diagnostics, obstacles))
+    if rosout:
+        out[ROSOUT_TOPIC] = "rcl_interfaces/msg/Log"
+        out[PARAMETER_EVENTS_TOPIC] = "rcl_interfaces/msg/ParameterEvent"
     return out
 
 

@@ -8,6 +8,7 @@ driven by ``spin_once`` loops, since ``EventsExecutor.spin()`` never returns her
 """
 from __future__ import annotations
 
+import inspect
 import os
 import sys
 from typing import Callable
@@ -17,7 +18,8 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
 from ..core.schema import ScenarioError
 
-__all__ = ["EXECUTORS", "make_executor", "spin_until", "run_node", "wait_delivered", "quiet_at_shutdown"]
+__all__ = ["EXECUTORS", "make_executor", "spin_until", "run_node", "wait_delivered", "quiet_at_shutdown",
+           "with_message_info"]
 
 EXECUTORS = ("events", "single")
 
@@ -51,6 +53,27 @@ def make_executor(kind: str | None = None, context=None):
     if kind == "single":
         return SingleThreadedExecutor(context=context)
     raise ScenarioError("executor", f"must be one of {', '.join(EXECUTORS)} (got {kind!r})")
+
+
+class with_message_info:
+    """A subscription callback ``fn(msg, info)`` that gets the message's ``MessageInfo``
+    (``info["source_timestamp"]``, ``info["received_timestamp"]``: ns) with either executor.
+
+    rclpy passes the info to a callback that takes two arguments; rclpy 7.1.6's
+    ``EventsExecutor`` then calls it with one argument, the ``(msg, info)`` pair, where the
+    other executors call it with two.  This callable looks like ``(msg, info)`` to rclpy's
+    signature check and takes both forms."""
+
+    __signature__ = inspect.Signature([inspect.Parameter(n, inspect.Parameter.POSITIONAL_ONLY)
+                                       for n in ("msg", "info")])
+
+    def __init__(self, fn: Callable):
+        self.fn = fn
+
+    def __call__(self, *args):
+        if len(args) == 1:  # EventsExecutor: one (msg, info) tuple
+            args = args[0]
+        return self.fn(*args)
 
 
 def spin_until(executor, done: Callable[[], bool], context=None, timeout: float | None = None,

@@ -1,15 +1,22 @@
 """Recorder: the formation's topics, as they arrive (serialized, raw), into one MCAP file.
 
 By default it records, for every robot of the scenario (``robots``), ``/<r>/cmd_vel``,
-``/<r>/odom`` and ``/<r>/pose``, plus ``/clock``, ``/rosout`` and ``/parameter_events``
-(what the nodes publish).  ``topics`` (a list) or ``topic_pattern`` (a regular
-expression) replace that with topics discovered from the ROS graph, whatever their type.
+``/<r>/odom`` and ``/<r>/pose``, plus ``/clock``; with ``visualize`` the markers, trails
+and distances, with ``diagnostics`` ``/diagnostics``, with ``rosout`` ``/rosout`` and
+``/parameter_events``.  ``topics`` (a list) or ``topic_pattern`` (a regular expression)
+replace that with topics discovered from the ROS graph, whatever their type.
 
 Subscriptions are raw (``raw=True``): the CDR bytes are written as received, never
 decoded and re-encoded.  Their QoS adapts to the publishers (reliable when all offer
-reliable, transient local when all offer it), depth 100.  Each channel carries the
-publishers' ``offered_qos_profiles``.  The scenario file travels inside (attachment
-``scenario.yaml``) with the package version (metadata ``formation_ros``).
+reliable, transient local when all offer it; the latched scene and ``/rosout``: transient
+local), depth 100.  Each channel carries the publishers' ``offered_qos_profiles`` and
+``topic_type_hash``.  Times, as rosbag2 stamps them: publish time = the DDS source
+timestamp (when the publisher sent it); log time = when it was received, on the
+recorder's clock: the DDS reception time in real time, the simulated time (the latest
+``/clock``, as ``ros2 bag record --use-sim-time``) in lock-step, so a lock-step recording
+plays back at the simulated pace.  The scenario file travels inside (attachment
+``scenario.yaml``) with the package version (metadata ``formation_ros``) and rosbag2's
+own ``rosbag2`` metadata record.
 
 The open chunk is closed and written every ``flush_period`` seconds, so a SIGKILL loses
 at most that much; SIGINT/SIGTERM finish the file (summary, indexes) and print one line
@@ -29,20 +36,35 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from .. import __version__
-from ..core.schema import RECORDER_KEYS, RUN_KEYS, TOPIC_KEYS, ScenarioError
+from ..core.schema import LAW_KEYS, RECORDER_KEYS, RUN_KEYS, TOPIC_KEYS, VIEW_KEYS, ScenarioError
 from ..recording.bag import (
-    METADATA_NAME, SCENARIO_ATTACHMENT, BagError, BagWriter, publish_time_of, qos_yaml, stamp_field_first,
+    METADATA_NAME, SCENARIO_ATTACHMENT, BagError, BagWriter, leading_stamp, qos_yaml, type_hash,
 )
-from .interfaces import LATCHED_QOS, READY_TOPIC, formation_topics, message_class
+from .interfaces import (
+    CLOCK_QOS, CLOCK_TOPIC, LATCHED_QOS, LATCHED_TOPICS, PARAMETER_EVENTS_TOPIC, READY_TOPIC, ROSOUT_TOPIC,
+    formation_topics, message_class,
+)
 from .params import load_parameters
-from .process import quiet_at_shutdown
+from .process import quiet_at_shutdown, with_message_info
 
 __all__ = ["RecorderNode", "main", "REC_KEYS"]
 
 REC_KEYS = {**{k: RUN_KEYS[k] for k in ("robots", "mode")}, "cmd_vel_type": TOPIC_KEYS["cmd_vel_type"],
-            **RECORDER_KEYS}
+            **{k: VIEW_KEYS[k] for k in ("visualize", "diagnostics")},
+            "obstacles.radius": LAW_KEYS["obstacles.radius"], **RECORDER_KEYS}
 REC_KEYS["robots"] = dataclasses.replace(RUN_KEYS["robots"], default=[], refuse=None)  # optional here
 QOS_DEPTH = 100
+#: Not waited for before a run starts (nor ``/clock`` in real time, where nobody publishes it).
+OPTIONAL_TOPICS = (ROSOUT_TOPIC, PARAMETER_EVENTS_TOPIC)
+
+
+def _type_hash(publishers) -> str:
+    """The publishers' common type hash (``RIHS01_...``, rosbag2's
+    ``type_description_hash_for_topic``); "" when none reports one (the recorder then takes
+    the installed type description's), ``None`` when they differ (unknown)."""
+    hashes = {str(h) for h in (getattr(p, "topic_type_hash", None) for p in publishers)
+              if h is not None and getattr(h, "version", 0) > 0}
+    return hashes.pop() if len(hashes) == 1 else (None if hashes else "")
 
 
 def _profile_dict(qos) -> dict:
@@ -90,13 +112,24 @@ class RecorderNode(Node):
             "mode": v["mode"], "robots": ",".join(v["robots"]), "started_ns": str(now)})
         self.writer.flush()  # the header, scenario and metadata are on disk from the start
         self.subscriptions_by_topic: dict[str, object] = {}
-        self._stamped: dict[str, bool] = {}
+        self.sim_ns = 0  # lock-step: the latest /clock (ns), the time line of the recording
         if not (self.pattern or self.explicit):
-            for topic, type_name in formation_topics(v["robots"], v["cmd_vel_type"]).items():
+            topics = formation_topics(v["robots"], v["cmd_vel_type"], visualize=v["visualize"],
+                                      diagnostics=v["diagnostics"], rosout=v["rosout"],
+                                      obstacles=bool(v["obstacles.radius"]))
+            for topic, type_name in topics.items():
                 self._subscribe(topic, type_name, None)
         else:
+            if v["rosout"]:
+                self.explicit += [t for t in (ROSOUT_TOPIC, PARAMETER_EVENTS_TOPIC) if t not in self.explicit]
             self._discover()
             self.create_timer(0.25, self._discover)
+        if self.lockstep and CLOCK_TOPIC not in self.subscriptions_by_topic and not (
+                self.pattern and self.pattern.search(CLOCK_TOPIC)) and CLOCK_TOPIC not in self.explicit:
+            from rosgraph_msgs.msg import Clock
+
+            # the time line even when /clock itself is not recorded
+            self.create_subscription(Clock, CLOCK_TOPIC, self._on_clock_bytes, CLOCK_QOS, raw=True)
         self.create_timer(v["flush_period"], self.writer.flush)
         from std_msgs.msg import String
 
@@ -140,9 +173,17 @@ class RecorderNode(Node):
                 qos.reliability = ReliabilityPolicy.BEST_EFFORT
             if all(p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in publishers):
                 qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
-        self._stamped[topic] = stamp_field_first(type_name)
+        elif topic in LATCHED_TOPICS:  # its publishers are latched: get what they sent before
+            qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
+        is_clock = topic == CLOCK_TOPIC
+
+        def on_message(data, info, topic=topic, type_name=type_name, is_clock=is_clock):
+            if is_clock:
+                self._on_clock_bytes(data)
+            self._on_message(topic, type_name, data, info)
+
         self.subscriptions_by_topic[topic] = self.create_subscription(
-            cls, topic, lambda data, topic=topic, t=type_name: self._on_message(topic, t, data), qos, raw=True)
+            cls, topic, with_message_info(on_message), qos, raw=True)
 
     def ready(self) -> bool:
         """Every topic it records (but /rosout, /parameter_events, and /clock in real
@@ -151,20 +192,31 @@ class RecorderNode(Node):
         awaited too, so that a short run loses none of its steps."""
         if self.explicit and not all(t in self.subscriptions_by_topic for t in self.explicit):
             return False  # a listed topic has not appeared on the graph yet
-        optional = ("/rosout", "/parameter_events") + (() if self.lockstep else ("/clock",))
+        optional = OPTIONAL_TOPICS + (() if self.lockstep else (CLOCK_TOPIC,))
         subs = [s for t, s in self.subscriptions_by_topic.items() if s is not None and t not in optional]
         return bool(subs) and all(s.get_publisher_count() >= 1 for s in subs)
 
     # -- messages -----------------------------------------------------------------------
-    def _on_message(self, topic: str, type_name: str, data: bytes) -> None:
-        log_time = time.time_ns()
+    def _on_clock_bytes(self, data: bytes) -> None:
+        """A /clock message (raw): the recorder's simulated time moves on (never back)."""
+        ns = leading_stamp(data, self.sim_ns)
+        if ns > self.sim_ns:
+            self.sim_ns = ns
+
+    def _on_message(self, topic: str, type_name: str, data: bytes, info: dict) -> None:
+        """One raw message and its MessageInfo (``source_timestamp``, ``received_timestamp``)."""
         w = self.writer
         if w.closed:
             return
+        received = info.get("received_timestamp") or time.time_ns()
+        log_time = self.sim_ns if self.lockstep else received
+        publish_time = info.get("source_timestamp") or received
         if topic not in w.channels:  # first message: the publishers' offers are known now
-            offers = [_profile_dict(p.qos_profile) for p in self.get_publishers_info_by_topic(topic)]
-            w.add_channel(topic, type_name, qos_yaml(offers))
-        w.write(topic, data, log_time, publish_time_of(data, log_time) if self._stamped[topic] else log_time)
+            pubs = self.get_publishers_info_by_topic(topic)
+            known = _type_hash(pubs)
+            w.add_channel(topic, type_name, qos_yaml([_profile_dict(p.qos_profile) for p in pubs]),
+                          type_hash(type_name) if known == "" else (known or ""))
+        w.write(topic, data, log_time, publish_time)
 
     def close(self) -> str:
         """Finish the file; returns the line saying what was written."""

@@ -87,6 +87,7 @@ class SimulatorNode(Node):
         self.failed = ""  # why the run could not start (then done is set too)
         self.allow_missing_agents = v["allow_missing_agents"]
         self.wall_finished = None  # monotonic time of the end
+        self.cpu_started = self.cpu_finished = None  # CPU time of the spinning thread (benchmarks)
         self.gate = StartGate(time.monotonic(), v["step_timeout"])
         self._robot_log = [self.get_logger().get_child(r) for r in self.names]
         if self.hold:
@@ -187,6 +188,7 @@ class SimulatorNode(Node):
         if ok:
             self.hold = False
             self.publisher_watch.check()  # who else is there at the start (and each second on)
+            self.cpu_started = time.thread_time()
         return ok
 
     # -- output ------------------------------------------------------------------------
@@ -221,6 +223,7 @@ class SimulatorNode(Node):
         self.done = True
         self.wall_finished = time.monotonic()
         self.publisher_watch.check()  # a run shorter than the watch's period is looked at too
+        self.cpu_finished = time.thread_time()
         times, poses = self.trajectory()
         self.get_logger().info(f"run finished: {self.t:.3f} s simulated, {len(times)} samples")
         if self.trajectory_file:

@@ -6,13 +6,16 @@ messages stay the serialized CDR bytes they arrived as.
 
 What a file holds (see the README, "What is inside the file"):
 
-- one schema per message type, encoding ``ros2msg``: the type's ``.msg`` text, then each
-  dependency preceded by a line of 80 ``=`` and ``MSG: pkg/msg/Type`` (rosbag2's form);
+- one schema per message type, named ``pkg/msg/Type``, encoding ``ros2msg``: the type's
+  ``.msg`` file, then each dependency after a line of 80 ``=`` and ``MSG: pkg/Type``, the
+  name as the fields write it (``std_msgs/Header``): rosbag2's LocalMessageDefinitionSource;
 - one channel per topic, message encoding ``cdr``, metadata ``offered_qos_profiles``
-  (rosbag2's YAML list) and ``topic_type``;
-- messages: log time = receive time, publish time = the message's header stamp where
-  its first field is a ``std_msgs/Header`` or a ``builtin_interfaces/Time``, else the
-  receive time (ns);
+  (rosbag2's YAML list) and ``topic_type_hash`` (``RIHS01_...``, empty when unknown);
+- messages with the log time (receive time) and publish time (the DDS source timestamp)
+  the caller gives, in ns;
+- the ``rosbag2`` metadata record (``serialized_metadata``: the bag's metadata as rosbag2
+  serialises it, version 9, with ``ros_distro``), written at the start and again, complete,
+  at the end, as rosbag2's MCAP storage plugin does;
 - an attachment ``scenario.yaml`` (the scenario file of the run) and a metadata record
   ``formation_ros`` (package version, scenario path, mode, ...);
 - zstd-compressed chunks, the summary and indexes once the file is finished.
@@ -30,17 +33,19 @@ from typing import BinaryIO
 from ..core.stamps import NS, split_ns
 
 __all__ = [
-    "BagError", "message_definition", "publish_time_of", "stamp_field_first",
-    "BagWriter", "BagMessage", "BagContents", "read_bag", "recover", "qos_yaml",
+    "BagError", "message_definition", "type_hash", "leading_stamp", "rosbag2_metadata",
+    "BagWriter", "BagMessage", "BagContents", "read_bag", "recover", "qos_yaml", "ROS_DISTRO",
 ]
 
 SEPARATOR = "=" * 80
-PRIMITIVES = {
-    "bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16",
-    "int32", "uint32", "int64", "uint64", "string", "wstring",
-}
 SCENARIO_ATTACHMENT = "scenario.yaml"
 METADATA_NAME = "formation_ros"
+ROSBAG2_METADATA = "rosbag2"  # the record rosbag2's MCAP plugin reads back (ros2 bag info)
+ROSBAG2_METADATA_VERSION = 9  # rosbag2_storage::BagMetadata::version in jazzy
+#: The distribution recorded in the metadata: ROS_DISTRO when set, else the one the
+#: ROS 2 packages here are built for (PyPI's ros-jazzy-*).
+ROS_DISTRO = os.environ.get("ROS_DISTRO") or "jazzy"
+_TIME_MAX = 9223372036854775807  # std::chrono::nanoseconds::max(): rosbag2's "no message yet"
 
 
 class BagError(ValueError):
@@ -72,69 +77,78 @@ def _split(type_name: str) -> tuple[str, str, str]:
     raise BagError(f"not a ROS message type name: {type_name!r} (expected pkg/msg/Type)")
 
 
-def _field_types(text: str, pkg: str) -> list[str]:
-    """The non-primitive field types a ``.msg`` text refers to, as ``pkg/msg/Type``."""
-    out = []
-    for line in text.splitlines():
-        line = line.split("#", 1)[0].strip()
-        if not line:
+# rosbag2's LocalMessageDefinitionSource (rosbag2_cpp, jazzy): the field types of a
+# ``.msg`` text are found with this expression, the primitive ones dropped, a bare name
+# prefixed with the package, and every name kept as written ("std_msgs/Header").
+MSG_FIELD_TYPE = re.compile(r"(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+")
+ROSBAG2_PRIMITIVES = {
+    "bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16",
+    "int32", "uint32", "int64", "uint64", "string",
+}
+
+
+def _dependencies(text: str, pkg: str) -> list[str]:
+    """The non-primitive field types of a ``.msg`` text, named as rosbag2 names them
+    (``pkg/Type``, as written in the field; a bare ``Type`` is of the same package),
+    sorted as rosbag2's ``std::set`` keeps them."""
+    deps = set()
+    for m in MSG_FIELD_TYPE.finditer(text):
+        t = m.group(1)
+        if t in ROSBAG2_PRIMITIVES:
             continue
-        tokens = line.split()
-        if len(tokens) < 2:
-            continue
-        ftype = re.sub(r"\[.*?\]$", "", tokens[0])  # arrays: T[], T[3], T[<=3]
-        ftype = re.sub(r"<=\d+$", "", ftype)  # bounded strings
-        if ftype in PRIMITIVES or "=" in tokens[1] or (len(tokens) > 2 and tokens[2].startswith("=")):
-            continue  # primitive field or a constant
-        if ftype == "Header":
-            out.append("std_msgs/msg/Header")
-        elif "/" in ftype:
-            p, *rest = ftype.split("/")
-            out.append(f"{p}/msg/{rest[-1]}")
-        else:
-            out.append(f"{pkg}/msg/{ftype}")
-    return out
+        deps.add(t if "/" in t else f"{pkg}/{t}")
+    return sorted(deps)
 
 
 def message_definition(type_name: str) -> str:
-    """The complete ``ros2msg`` definition of ``type_name`` as rosbag2 stores it."""
+    """The complete ``ros2msg`` definition of ``type_name`` exactly as rosbag2 (jazzy)
+    stores it: the type's ``.msg`` file as installed, then, depth first and each type once,
+    every dependency as ``"\n" + "=" * 80 + "\nMSG: pkg/Type\n"`` + its ``.msg`` file.
+    The ``MSG:`` names are the ones the fields use (``std_msgs/Header``), which is what
+    Foxglove's parser looks them up by."""
     pkg, kind, name = _split(type_name)
-    top = f"{pkg}/{kind}/{name}"
-    texts: dict[str, str] = {}
-    order: list[str] = []
+    seen: set[str] = set()
 
-    def visit(t: str) -> None:
-        if t in texts:
-            return
-        text = _msg_file(t).read_text()
-        texts[t] = text
-        if t != top:
-            order.append(t)
-        for dep in _field_types(text, t.split("/")[0]):
-            visit(dep)
+    def text_of(t: str) -> str:
+        return _msg_file(t).read_text()
 
-    visit(top)
-    parts = [texts[top].rstrip("\n")]
-    for t in order:
-        parts.append(f"{SEPARATOR}\nMSG: {t}\n{texts[t].rstrip(chr(10))}")
-    return "\n".join(parts) + "\n"
+    def append(t: str, depth: int = 50) -> str:
+        if depth <= 0:
+            raise BagError(f"the definition of {type_name} nests too deeply")
+        text = text_of(t)
+        out = text
+        for dep in _dependencies(text, t.split("/")[0]):
+            if dep not in seen:
+                seen.add(dep)
+                out += f"\n{SEPARATOR}\nMSG: {dep}\n" + append(dep, depth - 1)
+        return out
+
+    return append(f"{pkg}/{kind}/{name}")
 
 
-def stamp_field_first(type_name: str) -> bool:
-    """Whether the type's first field is a ``std_msgs/Header`` or ``builtin_interfaces/Time``
-    (then its stamp is the first 8 bytes of the CDR payload)."""
-    text = _msg_file(type_name).read_text()
-    for line in text.splitlines():
-        line = line.split("#", 1)[0].strip()
-        if line:
-            first = line.split()[0]
-            return first in ("Header", "std_msgs/Header", "builtin_interfaces/Time", "time")
-    return False
+def type_hash(type_name: str) -> str:
+    """The type's hash (``RIHS01_...``, REP 2011) from the type description installed beside
+    its ``.msg`` file (``<Type>.json``), "" when there is none."""
+    import json
+
+    pkg, kind, name = _split(type_name)
+    full = f"{pkg}/{kind}/{name}"
+    for share in _share_dirs():
+        p = share / pkg / kind / f"{name}.json"
+        if p.is_file():
+            try:
+                hashes = json.loads(p.read_text()).get("type_hashes", [])
+            except (OSError, ValueError):
+                return ""
+            return next((h.get("hash_string", "") for h in hashes if h.get("type_name") == full), "")
+    return ""
 
 
-def publish_time_of(data: bytes, fallback: int) -> int:
-    """The stamp (ns) at the start of a CDR message whose first field is a Time, read
-    from the serialized bytes (nothing is decoded or re-encoded)."""
+def leading_stamp(data: bytes, fallback: int) -> int:
+    """The stamp (ns) at the start of a CDR message whose first field is a
+    ``builtin_interfaces/Time`` or a ``std_msgs/Header`` (``rosgraph_msgs/Clock``,
+    ``nav_msgs/Odometry``, ...), read from the serialized bytes; ``fallback`` when the
+    message is too short."""
     if len(data) < 12:
         return fallback
     fmt = "<iI" if data[1] & 1 else ">iI"  # encapsulation: 0x0001 = CDR little endian
@@ -176,14 +190,53 @@ def qos_yaml(profiles: list[dict]) -> str:
     return "\n".join(lines) + ("\n" if lines else "")
 
 
+def rosbag2_metadata(path: str | Path, topics: list[dict], starting_time: int, duration: int,
+                     ros_distro: str = ROS_DISTRO, custom_data: dict | None = None) -> str:
+    """The ``serialized_metadata`` of rosbag2's ``rosbag2`` metadata record: the bag's
+    ``BagMetadata`` (version 9) as rosbag2_storage's YAML, for a one-file bag.
+
+    ``topics``: one dict per topic with ``name``, ``type``, ``offered_qos_profiles`` (a list
+    of profile dicts, see :func:`qos_yaml`), ``type_description_hash`` and
+    ``message_count``; times in ns (``starting_time`` of the first message by log time)."""
+    import yaml
+
+    def topic(t):
+        return {"topic_metadata": {"name": t["name"], "type": t["type"], "serialization_format": "cdr",
+                                   "offered_qos_profiles": t.get("offered_qos_profiles") or [],
+                                   "type_description_hash": t.get("type_description_hash", "")},
+                "message_count": int(t["message_count"])}
+
+    count = sum(int(t["message_count"]) for t in topics)
+    name = Path(path).name
+    doc = {
+        "version": ROSBAG2_METADATA_VERSION,
+        "storage_identifier": "mcap",
+        "duration": {"nanoseconds": int(duration)},
+        "starting_time": {"nanoseconds_since_epoch": int(starting_time)},
+        "message_count": count,
+        "topics_with_message_count": [topic(t) for t in topics],
+        "compression_format": "",
+        "compression_mode": "",
+        "relative_file_paths": [name],
+        "files": [{"path": name, "starting_time": {"nanoseconds_since_epoch": int(starting_time)},
+                   "duration": {"nanoseconds": int(duration)}, "message_count": count}],
+        "custom_data": dict(custom_data or {}),
+        "ros_distro": ros_distro,
+    }
+    return yaml.safe_dump(doc, sort_keys=False, default_flow_style=False)
+
+
 class BagWriter:
     """A chunked, compressed MCAP file in rosbag2's form.
 
     ``flush()`` ends the open chunk and pushes everything to the OS, so that after a
     SIGKILL every chunk completed before it is still readable (see :func:`recover`).
+    The ``rosbag2`` metadata record is written when the file is opened (no message yet)
+    and again, with every topic and count, when it is closed: rosbag2 reads the last one.
     """
 
-    def __init__(self, path: str | Path, chunk_size: int = 1024 * 1024, compression: str = "zstd"):
+    def __init__(self, path: str | Path, chunk_size: int = 1024 * 1024, compression: str = "zstd",
+                 ros_distro: str = ROS_DISTRO):
         from mcap.writer import CompressionType, Writer
 
         from .. import __version__
@@ -198,16 +251,24 @@ class BagWriter:
             raise BagError(f"{self.path}: cannot write ({err.strerror or err})") from None
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=comp[compression])
         self._writer.start(profile="ros2", library=f"formation_ros {__version__}")
+        self.ros_distro = ros_distro
         self._schemas: dict[str, int] = {}
         self.channels: dict[str, int] = {}
         self.types: dict[str, str] = {}
+        self.qos: dict[str, str] = {}
+        self.type_hashes: dict[str, str] = {}
         self.counts: dict[str, int] = {}
+        self.first_log_time: int | None = None
+        self.last_log_time: int | None = None
         self.closed = False
+        self._write_rosbag2_metadata()
 
-    def add_channel(self, topic: str, type_name: str, offered_qos: str = "", schema: bytes | None = None) -> int:
-        """Register ``topic`` of ``type_name`` (``pkg/msg/Type``); returns its channel id.
-        ``schema``: the ``ros2msg`` definition to store (default: read from the installed
-        ``.msg`` files)."""
+    def add_channel(self, topic: str, type_name: str, offered_qos: str = "", type_hash: str = "",
+                    schema: bytes | None = None) -> int:
+        """Register ``topic`` of ``type_name`` (``pkg/msg/Type``) with its publishers'
+        ``offered_qos`` (:func:`qos_yaml`) and type hash (``RIHS01_...``, "" when unknown);
+        returns its channel id.  ``schema``: the ``ros2msg`` definition to store (default:
+        read from the installed ``.msg`` files)."""
         if topic in self.channels:
             return self.channels[topic]
         pkg, kind, name = _split(type_name)
@@ -217,16 +278,23 @@ class BagWriter:
                 name=full, encoding="ros2msg", data=schema if schema else message_definition(full).encode())
         cid = self._writer.register_channel(
             topic=topic, message_encoding="cdr", schema_id=self._schemas[full],
-            metadata={"offered_qos_profiles": offered_qos, "topic_type": full})
+            metadata={"offered_qos_profiles": offered_qos, "topic_type_hash": type_hash})
         self.channels[topic] = cid
         self.types[topic] = full
+        self.qos[topic] = offered_qos
+        self.type_hashes[topic] = type_hash
         self.counts[topic] = 0
         return cid
 
     def write(self, topic: str, data: bytes, log_time: int, publish_time: int | None = None) -> None:
-        """Add one serialized message (times in ns since the epoch of the clock used)."""
+        """Add one serialized message: ``log_time`` = when it was received, ``publish_time``
+        = when it was sent (ns since the epoch of the clock used; default: the log time)."""
         cid = self.channels[topic]
         self.counts[topic] += 1
+        if self.first_log_time is None or log_time < self.first_log_time:
+            self.first_log_time = log_time
+        if self.last_log_time is None or log_time > self.last_log_time:
+            self.last_log_time = log_time
         self._writer.add_message(channel_id=cid, log_time=log_time, data=bytes(data),
                                  publish_time=log_time if publish_time is None else publish_time,
                                  sequence=self.counts[topic])
@@ -238,6 +306,24 @@ class BagWriter:
     def metadata(self, name: str, data: dict[str, str]) -> None:
         self._writer.add_metadata(name, {k: str(v) for k, v in data.items()})
 
+    def _write_rosbag2_metadata(self) -> None:
+        import yaml
+
+        topics = []
+        for topic, type_name in self.types.items():
+            try:
+                profiles = yaml.safe_load(self.qos[topic]) if self.qos[topic] else []
+            except yaml.YAMLError:
+                profiles = []
+            topics.append({"name": topic, "type": type_name,
+                           "offered_qos_profiles": profiles if isinstance(profiles, list) else [],
+                           "type_description_hash": self.type_hashes[topic],
+                           "message_count": self.counts[topic]})
+        start = _TIME_MAX if self.first_log_time is None else self.first_log_time
+        duration = 0 if self.first_log_time is None else self.last_log_time - self.first_log_time
+        self.metadata(ROSBAG2_METADATA, {"serialized_metadata": rosbag2_metadata(
+            self.path, topics, start, duration, self.ros_distro)})
+
     def flush(self) -> None:
         if not self.closed:
             self._writer.flush()
@@ -247,10 +333,12 @@ class BagWriter:
         return sum(self.counts.values())
 
     def close(self) -> None:
-        """Finish the file: last chunk, summary, indexes, footer."""
+        """Finish the file: the complete ``rosbag2`` metadata, last chunk, summary, indexes,
+        footer."""
         if self.closed:
             return
         self.closed = True
+        self._write_rosbag2_metadata()
         self._writer.finish()
         self._file.close()
 
@@ -271,6 +359,7 @@ class BagContents:
     channels: dict[str, str] = field(default_factory=dict)  # topic -> type
     schemas: dict[str, bytes] = field(default_factory=dict)  # type -> ros2msg definition
     qos: dict[str, str] = field(default_factory=dict)  # topic -> offered_qos_profiles
+    type_hashes: dict[str, str] = field(default_factory=dict)  # topic -> topic_type_hash
     attachments: dict[str, bytes] = field(default_factory=dict)
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     messages: list[BagMessage] = field(default_factory=list)
@@ -318,6 +407,7 @@ def read_bag(path: str | Path) -> BagContents:
                     if schema is not None:
                         out.schemas[schema.name] = schema.data
                     out.qos[rec.topic] = rec.metadata.get("offered_qos_profiles", "")
+                    out.type_hashes[rec.topic] = rec.metadata.get("topic_type_hash", "")
                 elif isinstance(rec, Message):
                     ch = channels.get(rec.channel_id)
                     if ch is None:
@@ -356,11 +446,13 @@ def recover(src: str | Path, dst: str | Path) -> tuple[int, bool]:
         w = BagWriter(tmp)
         try:
             for topic, type_name in bag.channels.items():
-                w.add_channel(topic, type_name, bag.qos.get(topic, ""), bag.schemas.get(type_name))
+                w.add_channel(topic, type_name, bag.qos.get(topic, ""), bag.type_hashes.get(topic, ""),
+                              schema=bag.schemas.get(type_name))
             for name, data in bag.attachments.items():
                 w.attach(name, data, "application/yaml" if name.endswith(".yaml") else "application/octet-stream", 0)
             for name, data in bag.metadata.items():
-                w.metadata(name, data)
+                if name != ROSBAG2_METADATA:  # the writer writes its own, complete one
+                    w.metadata(name, data)
             for m in bag.messages:
                 w.write(m.topic, m.data, m.log_time, m.publish_time)
         except BagError as err:

@@ -28,7 +28,7 @@ and :mod:`.pipeline`, which chains them (eq. 27) for n agents and for one.
 from .attractive import attractive_term
 from .geometry import control_point, perp, radius_error, unicycle_mapping
 from .params import LawParams
-from .pipeline import command, control, control_one
+from .pipeline import LawTerms, command, control, control_one, terms_one
 from .regulator import obstacle_distance, paper_side_sign, regulator, side_sign
 from .saturation import saturate_planar, saturate_unicycle
 
@@ -48,4 +48,6 @@ __all__ = [
     "saturate_unicycle",
     "control",
     "control_one",
+    "LawTerms",
+    "terms_one",
 ]

@@ -295,7 +295,9 @@ def test_diagnostics_report_ok_stale_and_stopped(ros):
     assert first.level == DiagnosticStatus.WARN and first.name == "robot_1: formation agent"
     assert first.hardware_id == "robot_1"
     feeding = {"on": True}
-    probe.create_timer(0.05, lambda: feeding["on"] and odom.publish(odom_msg(2.0, 0.5, math.pi)))
+    # stamped now: a real-time agent ignores poses older than odom_timeout
+    probe.create_timer(0.05, lambda: feeding["on"] and odom.publish(
+        odom_msg(2.0, 0.5, math.pi, stamp_ns=probe.get_clock().now().nanoseconds)))
     wait_for(ex, lambda: reports[-1].level == DiagnosticStatus.OK, what="OK once odometry flows")
     values = {kv.key: kv.value for kv in reports[-1].values}
     assert float(values["odometry age [s]"]) < 0.2 and values["side 0"] == "+1"
@@ -316,15 +318,23 @@ def test_views_start_again_when_time_goes_back(ros):
 
     from formation_ros.nodes.interfaces import MARKER_QOS, QOS
 
-    agent = view_agent(ros, visualization_rate=10.0)
+    from rosgraph_msgs.msg import Clock
+
+    from formation_ros.nodes.interfaces import CLOCK_QOS, ns_stamp
+
+    agent = view_agent(ros, visualization_rate=10.0, use_sim_time=True)
     probe = ros.probe()
     odom = probe.create_publisher(Odometry, "/robot_1/odom", QOS)
+    clock = probe.create_publisher(Clock, "/clock", CLOCK_QOS)
     markers = []
     probe.create_subscription(MarkerArray, "/formation/markers", markers.append, MARKER_QOS)
     ex = ros.executor
-    wait_for(ex, lambda: agent.get_publishers_info_by_topic("/robot_1/odom") and
-             agent.visual._pubs["markers"].get_subscription_count(), what="both sides matched")
+    wait_for(ex, lambda: agent.get_publishers_info_by_topic("/robot_1/odom") and clock.get_subscription_count()
+             and agent.visual._pubs["markers"].get_subscription_count(), what="both sides matched")
     for k, stamp in enumerate([0, 20_000_000, 25_000_000_000, 0, 20_000_000]):
+        # simulated time goes back with the stamps (a new lock-step run): the agent takes them
+        wait_for(ex, lambda stamp=stamp: (clock.publish(Clock(clock=ns_stamp(stamp))) or True)
+                 and agent.get_clock().now().nanoseconds == stamp, what=f"the clock at {stamp} ns")
         odom.publish(odom_msg(2.0 - 0.01 * k, 0.5, math.pi, stamp_ns=stamp))
         wait_for(ex, lambda k=k: agent.commands_sent == k + 1, what=f"command {k}")
     wait_for(ex, lambda: len(markers) == 3, what="markers at 0 s, 25 s, and 0 s again")

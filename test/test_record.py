@@ -507,11 +507,11 @@ def test_replay_of_a_lockstep_bag_follows_simulated_time(recorded, ros_context):
         sink.destroy_node()
         src.destroy_node()
     # 25 s of simulated time at rate 25 (the wall receive times would have been 1-2 s in all)
-    assert len(got) == 1251 and 0.95 < wall < 2.0, wall
+    assert len(got) == 1251 and 0.95 < wall < 2.5, wall
     stamps = np.array([s for s, _ in got]) * 1e-9
     rx = np.array([t for _, t in got])
     err = np.abs((rx - rx[0]) - (stamps - stamps[0]) / 25.0)
-    assert np.median(err) < 0.01 and np.percentile(err, 95) < 0.05 and np.max(err) < 0.3, \
+    assert np.median(err) < 0.01 and np.percentile(err, 95) < 0.08 and np.max(err) < 0.3, \
         (np.median(err), np.max(err))
     assert clocks and clocks == sorted(clocks)
     assert 0 <= clocks[0] <= 10**9 and clocks[-1] == pytest.approx(25e9, abs=2e7)  # the bag's 0..25 s

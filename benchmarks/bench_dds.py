@@ -10,6 +10,8 @@ SingleThreadedExecutor, both driven by ``spin_once`` loops):
    scenario with every term beyond the paper on (spacing, the safety filter with
    obstacle rows, a moving target: config/spacing.yaml plus a target velocity), whose
    agents also listen to each other's odometry and to the target's two topics;
+   then the cost of what the agents show: steps/s with markers, trails, distances and
+   diagnostics on (``visualize``, ``diagnostics``) ÷ with both off (goal >= 0.9);
 2. real time, one process: achieved control rate ÷ commanded at 50 Hz for 6 robots,
    then the largest number of robots still at >= 0.95 of 50 Hz and of 10 Hz, next
    to the raw in-process message throughput (Twist, publish -> callback); the 50 Hz
@@ -234,18 +236,65 @@ def every_term_paper(steps: int):
     return sc.with_values(duration=steps / sc.control_rate, **{"target_motion.velocity": [0.0, 0.02]})
 
 
-def formation_lockstep(kind: str, steps: int, every_term: bool = False) -> tuple[float, float]:
+def formation_lockstep(kind: str, steps: int, every_term: bool = False, view: bool | None = None,
+                       cpu: bool = False):
     """(steps/s, real-time factor) of the paper scenario in lock-step, one process (with
-    every term on: :func:`every_term_paper`)."""
+    every term on: :func:`every_term_paper`; with ``cpu``, also the CPU time per step, in
+    us, of the thread that spins every node: what the work costs, whatever else the
+    machine runs).  ``view``: markers, trails, distances and diagnostics all on (True) or
+    all off (False); None keeps the defaults (diagnostics on, markers off)."""
     sc = load_scenario(ROOT / "config" / "paper.yaml")
     dur = steps / sc.control_rate
     sc = every_term_paper(steps) if every_term else sc.with_values(duration=dur)
+    if view is not None:
+        sc = sc.with_values(visualize=view, diagnostics=view)
     nodes = {}
     run_in_process(sc, RunOptions("lockstep", domain=next_domain(), executor=kind),
                    on_nodes=lambda sim, agents, ctx, ex: nodes.update(sim=sim))
     sim = nodes["sim"]
     wall = sim.wall_finished - sim.wall_started
+    if cpu:
+        return steps / wall, dur / wall, (sim.cpu_finished - sim.cpu_started) / steps * 1e6
     return steps / wall, dur / wall
+
+
+def view_code_share(kind: str, steps: int) -> float:
+    """The share of a lock-step run's wall time spent in the agents' view code (markers,
+    trails, distances, diagnostics: the calls the agent makes after its command, and the
+    diagnostics' wall timer), timed from inside: a floor of the cost, free of the noise of
+    comparing two runs on a busy machine."""
+    from formation_ros.nodes.diagnostics import AgentDiagnostics
+    from formation_ros.nodes.visualization import Visualizer
+
+    spent = [0.0]
+    originals = {}
+
+    def timed(cls, name):
+        fn = getattr(cls, name)
+        originals[(cls, name)] = fn
+
+        def wrapper(*a, **k):
+            t0 = time.perf_counter()
+            try:
+                return fn(*a, **k)
+            finally:
+                spent[0] += time.perf_counter() - t0
+        setattr(cls, name, wrapper)
+
+    for cls, name in ((Visualizer, "on_odometry"), (AgentDiagnostics, "on_odometry"),
+                      (AgentDiagnostics, "_on_timer")):
+        timed(cls, name)
+    try:
+        sc = load_scenario(ROOT / "config" / "paper.yaml")
+        sc = sc.with_values(duration=steps / sc.control_rate, visualize=True, diagnostics=True)
+        nodes = {}
+        run_in_process(sc, RunOptions("lockstep", domain=next_domain(), executor=kind),
+                       on_nodes=lambda sim, agents, ctx, ex: (nodes.update(sim=sim), spent.__setitem__(0, 0.0)))
+        sim = nodes["sim"]
+        return spent[0] / (sim.wall_finished - sim.wall_started)
+    finally:
+        for (cls, name), fn in originals.items():
+            setattr(cls, name, fn)
 
 
 def realtime_in_process(kind: str, n: int, rate: float, duration: float, tmp: Path,
@@ -344,7 +393,10 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="fewer sizes in the searches")
     ap.add_argument("--only", choices=["lockstep", "knee"], help="only the lock-step figures, or only the "
                     "in-process 50 Hz searches (paper's law and every term), skipping the rest")
+    ap.add_argument("--lockstep-only", action="store_true", help="the same as --only lockstep")
     args = ap.parse_args()
+    if args.lockstep_only:
+        args.only = "lockstep"
     tmp = Path(tempfile.mkdtemp(prefix="bench_dds_"))
     sizes_in = [6, 12, 24, 48] if args.quick else [6, 12, 18, 24, 36, 48, 72, 96, 144, 192]
     sizes_proc = [6, 12, 24] if args.quick else [6, 12, 18, 24, 36, 48]
@@ -353,6 +405,7 @@ def main() -> None:
         print(f"== executor: {kind}")
         if args.only in (None, "lockstep"):
             lockstep_figures(kind, args)
+            view_figures(kind, args)
         if args.only == "knee":
             knees(kind, args, tmp, sizes_in, rates=(50.0,))
         elif args.only is None:
@@ -385,6 +438,28 @@ def lockstep_figures(kind: str, args) -> None:
     print(f"lock-step, paper scenario with every term on: {max(all_steps):7.1f} steps/s (best of {args.rounds}; "
           f"{max(all_steps) / max(ours):.2f} of the paper's law's, per round {per_round}), real-time factor "
           f"{max(all_rtfs):.1f}x (goal >= 15)")
+    sys.stdout.flush()
+
+
+def view_figures(kind: str, args) -> None:
+    """The cost of the views: lock-step steps/s with them all on ÷ all off, interleaved."""
+    on, off, cpu_on, cpu_off = [], [], [], []
+    for _ in range(2 * args.rounds):  # interleaved, best of each
+        r = formation_lockstep(kind, args.steps, view=False, cpu=True)
+        off.append(r[0])
+        cpu_off.append(r[2])
+        r = formation_lockstep(kind, args.steps, view=True, cpu=True)
+        on.append(r[0])
+        cpu_on.append(r[2])
+    per = sorted(a / b for a, b in zip(on, off))
+    print(f"lock-step, 6 robots, markers + trails + distances + diagnostics on: {max(on):7.1f} steps/s, "
+          f"all off: {max(off):7.1f} steps/s (best of {len(on)}), ratio {max(on) / max(off):.2f} "
+          f"(goal >= 0.9; per-round {', '.join(f'{p:.2f}' for p in per)}, median {np.median(per):.2f}); "
+          f"CPU of the spinning thread per step: on {min(cpu_on):.0f} us, off {min(cpu_off):.0f} us "
+          f"(least of {len(on)}), ratio off/on {min(cpu_off) / min(cpu_on):.2f}")
+    shares = [view_code_share(kind, args.steps) for _ in range(3)]
+    print(f"time in the view code (timed inside the agents): {100 * min(shares):.1f} % of the run's wall time "
+          f"(least of 3; {', '.join(f'{100 * x:.1f}' for x in shares)} %)")
     sys.stdout.flush()
 
 

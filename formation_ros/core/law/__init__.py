@@ -35,8 +35,8 @@ from .attractive import attractive_term
 from .geometry import control_point, perp, radius_error, unicycle_mapping
 from .params import LawParams, SafetyParams, SpacingParams, TargetMotion
 from .pipeline import (
-    ACTIVE, INACTIVE, INFEASIBLE, TERMS, Term, active_terms, command, control, control_one, control_one_status,
-    control_status, theorem_1_applies,
+    ACTIVE, INACTIVE, INFEASIBLE, TERMS, LawTerms, Term, active_terms, command, control, control_one,
+    control_one_status, control_status, terms_one, theorem_1_applies,
 )
 from .regulator import obstacle_distance, paper_side_sign, regulator, side_sign
 from .saturation import saturate_planar, saturate_unicycle
@@ -71,4 +71,6 @@ __all__ = [
     "saturate_unicycle",
     "control",
     "control_one",
+    "LawTerms",
+    "terms_one",
 ]

@@ -43,7 +43,8 @@ from .scaled import control_scaled
 from .spacing import spacing_term, spacing_term_one
 
 __all__ = ['Term', 'TERMS', 'Step', 'StepOne', 'active_terms', 'theorem_1_applies', 'command', 'control',
-           'control_status', 'control_one', 'control_one_status', 'INACTIVE', 'ACTIVE', 'INFEASIBLE']
+           'control_status', 'control_one', 'control_one_status', 'INACTIVE', 'ACTIVE', 'INFEASIBLE', 'LawTerms',
+           'terms_one']
 
 
 class Step:
@@ -75,7 +76,7 @@ class StepOne:
     others it knows ``(j, qx_j, qy_j)`` sorted by ``j``."""
 
     __slots__ = ("x", "y", "theta", "i", "c", "s", "qx", "qy", "cx", "cy", "dx", "dy", "e", "ux", "uy", "sign",
-                 "others", "ffx", "ffy", "ff", "status")
+                 "others", "ffx", "ffy", "ff", "status", "terms")
 
 
 @dataclass(frozen=True)
@@ -111,10 +112,15 @@ def _regulator(st: Step, p: LawParams) -> None:
 def _regulator_one(st: StepOne, p: LawParams) -> None:
     acc = 0.0
     qx, qy = st.qx, st.qy
+    deltas = [] if st.terms is not None else None
     for (ox, oy), r, sj in zip(p._obstacles_list, p._radii_list, st.sign):
         delta = max(abs(math.hypot(qx - ox, qy - oy) - r), p.distance_epsilon)  # eq. 26
         acc += sj / delta
+        if deltas is not None:
+            deltas.append(delta)
     nu = p.k_nu * st.e * acc  # eq. 29
+    if deltas is not None:
+        st.terms.update(delta=tuple(deltas), nu=nu)
     st.ux, st.uy = st.ux - nu * st.dy, st.uy + nu * st.dx  # eq. 27
 
 
@@ -166,6 +172,9 @@ def _saturation(st: Step, p: LawParams) -> None:
 def _saturation_one(st: StepOne, p: LawParams) -> None:
     d = p.control_point_offset
     c, s, ux, uy = st.c, st.s, st.ux, st.uy
+    norm = math.hypot(ux, uy)
+    if st.terms is not None:
+        st.terms.update(u_norm=norm, f=1.0)
     if st.status == INFEASIBLE:
         st.ux, st.uy = 0.0, 0.0  # brake
         return
@@ -173,7 +182,6 @@ def _saturation_one(st: StepOne, p: LawParams) -> None:
     if st.ff:
         v, w = saturate_feed_forward_one(c, s, ux, uy, st.ffx, st.ffy, d, p.u_max, p.v_max, p.w_max)
     else:
-        norm = math.hypot(ux, uy)
         if norm > p.u_max:  # saturation 1
             ux, uy = ux * (p.u_max / norm), uy * (p.u_max / norm)
         v, w = c * ux + s * uy, (c * uy - s * ux) / d  # eq. 2
@@ -183,6 +191,8 @@ def _saturation_one(st: StepOne, p: LawParams) -> None:
         if abs(w) > 0.0:
             f = min(f, p.w_max / abs(w))
         v, w = f * v, f * w
+        if st.terms is not None:
+            st.terms["f"] = f
     if not (math.isfinite(v) and math.isfinite(w)) or (u0 and v == 0.0 and w == 0.0):
         v, w = control_scaled(st.x, st.y, st.theta, st.sign, p)  # the plain formulas overflowed
     st.ux, st.uy = v, w
@@ -280,9 +290,14 @@ def control(poses: np.ndarray, sign: np.ndarray, p: LawParams, target=None,
 
 
 def control_one_status(x: float, y: float, theta: float, sign, p: LawParams, i: int = 0, others=(),
-                       target=None, target_velocity=None) -> tuple[float, float, float, float, int]:
-    """:func:`control_one` and the safety filter's status."""
+                       target=None, target_velocity=None, terms: dict | None = None
+                       ) -> tuple[float, float, float, float, int]:
+    """:func:`control_one` and the safety filter's status. ``terms``, when given, receives
+    the intermediate terms (``e``, ``delta``, ``nu``, ``u_norm``, ``f``: see :class:`LawTerms`)."""
     st = StepOne()
+    st.terms = terms
+    if terms is not None:
+        terms.update(delta=(), nu=0.0)
     st.x, st.y, st.theta = x, y, theta
     d = p.control_point_offset
     st.c, st.s = c, s = math.cos(theta), math.sin(theta)
@@ -303,6 +318,8 @@ def control_one_status(x: float, y: float, theta: float, sign, p: LawParams, i: 
                                              p.v_max, p.w_max, d)
     for t in active_terms(p):
         t.one(st, p)
+    if terms is not None:
+        terms.update(e=st.e, target=(cx, cy))
     return st.ux, st.uy, qx, qy, st.status
 
 
@@ -320,3 +337,47 @@ def control_one(x: float, y: float, theta: float, sign, p: LawParams, i: int = 0
     for :func:`control`.
     """
     return control_one_status(x, y, theta, sign, p, i, others, target, target_velocity)[:4]
+
+
+@dataclass(frozen=True)
+class LawTerms:
+    """Every term of the law for one agent at one pose (what its diagnostics show).
+
+    ``q`` control point (m), ``e`` radius error (m^2), ``delta`` distance to each obstacle
+    circle (m, eq. 26), ``nu`` regulator (1/s, eq. 29), ``u_norm`` = norm(u) before the
+    saturations (m/s; after the spacing term and the safety filter when they are on),
+    ``planar_saturated``: norm(u) > u_max scaled u down, ``unicycle_factor``: the factor
+    f <= 1 of saturation 2 (1 = it did not act, or a moving target's feed-forward
+    saturation did the scaling), ``v``, ``w``: the command sent (m/s, rad/s), ``safety``:
+    the safety filter's status (:data:`INACTIVE`, :data:`ACTIVE`, :data:`INFEASIBLE`),
+    ``target``: the target C the law used (m; a live target's latest position)."""
+
+    q: tuple[float, float]
+    e: float
+    delta: tuple[float, ...]
+    nu: float
+    u_norm: float
+    planar_saturated: bool
+    unicycle_factor: float
+    v: float
+    w: float
+    safety: int = INACTIVE
+    target: tuple[float, float] | None = None
+
+    @property
+    def saturation(self) -> str:
+        """Which saturation acted: ``none``, ``u_max``, ``v_max/w_max`` or both."""
+        acted = (["u_max"] if self.planar_saturated else []) + (["v_max/w_max"] if self.unicycle_factor < 1.0 else [])
+        return ", ".join(acted) or "none"
+
+
+def terms_one(x: float, y: float, theta: float, sign, p: LawParams, i: int = 0, others=(), target=None,
+              target_velocity=None) -> LawTerms:
+    """:class:`LawTerms` of one agent: :func:`control_one` with its intermediate terms
+    (tested against the vectorised functions); arguments as for :func:`control_one`."""
+    t: dict = {}
+    v, w, qx, qy, status = control_one_status(x, y, theta, sign, p, i, others, target, target_velocity, t)
+    return LawTerms(q=(float(qx), float(qy)), e=float(t["e"]), delta=tuple(float(d) for d in t["delta"]),
+                    nu=float(t["nu"]), u_norm=float(t["u_norm"]), planar_saturated=bool(t["u_norm"] > p.u_max),
+                    unicycle_factor=float(t["f"]), v=float(v), w=float(w), safety=int(status),
+                    target=(float(t["target"][0]), float(t["target"][1])))

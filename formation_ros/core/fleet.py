@@ -4,6 +4,8 @@ No ROS import.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .unicycle import integrate_arc, integrate_period
@@ -57,7 +59,13 @@ class Fleet:
     def command(self, i: int, v: float, w: float) -> bool:
         """Hold ``(v, w)`` for robot ``i``, clamped to the robots' limits; True (and
         counted) when it was beyond them."""
-        cv, cw, beyond = clamp_to_limits(v, w, self.v_max, self.w_max)
+        v, w = float(v), float(w)
+        vm, wm = self.v_max, self.w_max
+        if math.isfinite(v) and math.isfinite(w):  # plain floats: numpy's clip costs 10x on scalars
+            beyond = abs(v) > vm * (1.0 + CLAMP_TOLERANCE) or abs(w) > wm * (1.0 + CLAMP_TOLERANCE)
+            cv, cw = min(max(v, -vm), vm), min(max(w, -wm), wm)
+        else:
+            cv, cw, beyond = clamp_to_limits(v, w, vm, wm)
         self.cmd[i] = (cv, cw)
         if beyond:
             self.clamped[i] += 1

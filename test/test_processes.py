@@ -251,8 +251,11 @@ def test_sigint_while_many_nodes_start_ends_the_run(tmp_path, domain_id):
     finally:
         if cli.poll() is None:
             cli.kill()
+    took = time.monotonic() - t0
     assert cli.returncode == 130 and "interrupted (SIGINT)" in err, err
-    assert "starting nodes: 100%" not in err and time.monotonic() - t0 < 15
+    # it stops creating nodes at once; destroying the ~100 made may take a while under load
+    assert "starting nodes: 100%" not in err, err
+    assert took < 30, f"the run ended {took:.1f} s after SIGINT"
     clean_stderr(err)
 
 

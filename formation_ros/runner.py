@@ -180,14 +180,17 @@ class NodeSpec:
 RELAY_PREFIX = "/net"
 
 
-def odom_listeners(scenario: Scenario, shared_feed: bool) -> int:
-    """Subscriptions each robot's odometry has once every agent is up: its own agent, and
-    with the spacing term or the safety filter on the other agents too (one shared
-    subscription per process with ``shared_feed``, else one per other agent)."""
+def odom_listeners(scenario: Scenario, shared_feed: bool, relayed: bool = False) -> int:
+    """Subscriptions each robot's odometry has once every agent is up: its own agent (or
+    the relay, ``relayed``), and with the spacing term or the safety filter on the other
+    agents too: one per other agent, or with ``shared_feed`` one for the whole process,
+    which is also the agent's own (an agent takes its odometry from its feed)."""
     law = scenario.law
     if not (law.spacing.active or law.safety.active) or len(scenario.names) < 2:
         return 1
-    return 2 if shared_feed else len(scenario.names)
+    if shared_feed:
+        return 2 if relayed else 1
+    return len(scenario.names)
 
 
 def plan_nodes(scenario: Scenario, mode: str, bag: str | None = None, simulator: bool = True,
@@ -223,7 +226,7 @@ def plan_nodes(scenario: Scenario, mode: str, bag: str | None = None, simulator:
                   if opts.relayed else {})
         nodes.append(NodeSpec("agent", f"/{name}", agent, remaps))
     if simulator:
-        listeners = odom_listeners(scenario, shared_feed)
+        listeners = odom_listeners(scenario, shared_feed, opts.relayed)
         sim = {"mode": mode}
         if listeners > 1:  # start once every agent listens to every robot it uses
             sim.update(min_odom_subscribers=listeners)

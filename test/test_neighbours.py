@@ -61,6 +61,8 @@ def test_lockstep_with_every_term_equals_headless_in_one_process(root, domain_id
     assert all(len(a.others) == 5 for a in agents)
     assert sum(a.filter_acted for a in agents) > 0
     assert agents[1].feed is agents[0].feed  # one subscription per topic in the process
+    feed = agents[0].feed
+    assert len(feed._subs) == 6 + 2 and all(a.pose_sub is feed._subs[f"/{a.robot}/odom"] for a in agents)
 
 
 @pytest.mark.processes
@@ -74,8 +76,12 @@ def test_the_simulator_waits_for_every_listener_of_a_layout(root):
     sc = every_term(root)
     sim_in = [s for s in plan_nodes(sc, "lockstep", shared_feed=True) if s.executable == "simulator"][0]
     sim_proc = [s for s in plan_nodes(sc, "lockstep") if s.executable == "simulator"][0]
-    assert sim_in.parameters["min_odom_subscribers"] == 2  # own agent + the process's shared feed
+    # one process: the shared feed's subscription is every agent's view of the robot, its own agent's too
+    assert "min_odom_subscribers" not in sim_in.parameters
     assert sim_proc.parameters["min_odom_subscribers"] == 6  # own agent + the five others
+    relayed = [s for s in plan_nodes(sc, "lockstep", shared_feed=True, options=RunOptions(latency=0.05))
+               if s.executable == "simulator"][0]
+    assert relayed.parameters["min_odom_subscribers"] == 2  # the relay + the shared feed
     paper = load_scenario(root / "config" / "paper.yaml")  # the paper's law listens to no other robot
     assert "min_odom_subscribers" not in [s for s in plan_nodes(paper, "lockstep") if s.executable == "simulator"][0].parameters
 
@@ -206,6 +212,41 @@ def test_agent_follows_a_live_target_topic(ros):
         expected = control_one(2.0, 0.5, math.pi, agent.sign, agent.law, 0, (), (cx, 0.3), (vx, 0.0))
         assert cmds[-1] == pytest.approx(expected[:2], abs=1e-12)
     assert cmds[0] != pytest.approx(cmds[1], abs=1e-3)
+
+
+def test_an_agent_reads_its_own_odometry_from_cdr_bytes_as_rclpy_serialises_it():
+    """odometry_cdr (the agent's raw odometry subscription) against rclpy's serialisation:
+    stamp, both frames (any length, UTF-8), pose; non-finite -> no pose; short bytes raise
+    struct.error (which the agent counts as a drop)."""
+    import struct
+
+    from rclpy.serialization import serialize_message
+
+    from formation_ros.nodes.interfaces import odom_pose
+    from formation_ros.nodes.neighbours import odometry_cdr
+
+    rng = np.random.default_rng(2)
+    for k in range(300):
+        m = odom_msg(*rng.uniform(-50, 50, 2), rng.uniform(-math.pi, math.pi), int(rng.integers(0, 2**60)))
+        m.header.frame_id = "f" * int(rng.integers(0, 9)) + ("é" if k % 7 == 0 else "")
+        m.child_frame_id = "c" * int(rng.integers(0, 12))
+        m.pose.pose.orientation.x, m.pose.pose.orientation.y = rng.uniform(-0.1, 0.1, 2)  # tilted
+        m.twist.twist.linear.x = rng.uniform(-1, 1)
+        sec, nsec, frame, child, pose = odometry_cdr(serialize_message(m))
+        assert (sec, nsec) == (m.header.stamp.sec, m.header.stamp.nanosec)
+        assert (frame, child) == (m.header.frame_id, m.child_frame_id)
+        assert pose == odom_pose(m)  # bit for bit the message path's numbers
+    for field in ("x", "y"):
+        bad = odom_msg(0.0, 0.0, 0.0)
+        setattr(bad.pose.pose.position, field, float("inf"))
+        assert odometry_cdr(serialize_message(bad))[4] is None
+    bad = odom_msg(0.0, 0.0, 0.0)
+    bad.pose.pose.orientation.w = float("nan")
+    assert odometry_cdr(serialize_message(bad))[4] is None
+    data = serialize_message(odom_msg(1.0, 2.0, 0.5))
+    for cut in (0, 3, 10, 40, 80):
+        with pytest.raises((struct.error, IndexError)):
+            odometry_cdr(data[:cut])
 
 
 def test_the_feed_reads_poses_from_cdr_bytes_as_rclpy_serialises_them():

@@ -51,11 +51,12 @@ When it stops (Ctrl-C, SIGTERM, an error after start) it publishes a zero comman
 from __future__ import annotations
 
 import math
+import struct
 import time
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
-from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
@@ -68,13 +69,22 @@ from ..core.schema import AGENT_KEYS, AGENT_TOPIC_KEYS, ScenarioError, law_from_
 from ..core.unicycle import planar_pose, yaw_to_quaternion
 from .diagnostics import AgentDiagnostics
 from .graph import PublisherWatch
-from .interfaces import CmdVel, odom_pose, stamp_ns, topic_qos
-from .neighbours import TARGET, TARGET_VELOCITY, PoseFeed
+from .interfaces import CmdVel, stamp_ns, topic_qos
+from .neighbours import TARGET, TARGET_VELOCITY, PoseFeed, odometry_cdr
 from .params import LiveParameters, load_parameters
 from .process import quiet_at_shutdown
 from .visualization import Visualizer
 
 __all__ = ["AgentNode", "main", "AGENT_KEYS", "AGENT_TOPIC_KEYS", "world_pose_topic"]
+
+
+class _Header:
+    """The two fields of a std_msgs/Header the agent uses, for a pose read from CDR bytes."""
+
+    __slots__ = ("stamp", "frame_id")
+
+    def __init__(self, stamp, frame_id: str):
+        self.stamp, self.frame_id = stamp, frame_id
 
 
 def world_pose_topic(template: str, robot: str) -> str:
@@ -111,6 +121,7 @@ class AgentNode(Node):
         self.neighbour_events: list[tuple[str, str]] = []  # ("dropped" | "back", source), in order
         self._pending = None  # lockstep: stamp (ns) of the step waiting for the others
         self._last_inputs = ((), None, None)  # (others, target, target velocity) of the last command
+        self._now_ns = 0  # realtime: this node's clock (ns) at the control tick being computed
         self._need: set[str] = set()  # lockstep: the sources that step still waits for
         self._wait_since = 0.0
         self._overdue_since = None  # lockstep: when the wait was first seen overdue
@@ -154,7 +165,11 @@ class AgentNode(Node):
         self._pose_msg = PoseStamped()
         self.pose_pub = self.create_publisher(PoseStamped, "pose", topic_qos(qos, "pose", "pub"))
         if self.pose_source == "odom":
-            self.pose_sub = self.create_subscription(Odometry, "odom", self._on_odom, topic_qos(qos, "odom", "sub"))
+            # through the feed: one subscription per topic in the process (the other agents'
+            # view of this robot and this agent's own), raw: the few fields used are read
+            # from the CDR bytes (odometry_cdr), 15x cheaper than building the message
+            self.pose_sub = self.feed.own(self.resolve_topic_name("odom"), self._on_odom,
+                                          topic_qos(qos, "odom", "sub"))
         else:
             topic = world_pose_topic(topics["world_pose_topic"], self.robot)
             self.pose_sub = self.create_subscription(PoseStamped, topic, self._on_world_pose,
@@ -298,14 +313,17 @@ class AgentNode(Node):
     _raw = None  # latest pose as received (odom frame), before odom_origin
 
     @quiet_at_shutdown
-    def _on_odom(self, msg: Odometry) -> None:
-        pose = odom_pose(msg)
+    def _on_odom(self, data: bytes) -> None:
+        try:
+            sec, nsec, frame, child, pose = odometry_cdr(data)
+        except (struct.error, IndexError):  # bytes no typed publisher writes: dropped like a bad field
+            pose = None
         if pose is None:
             self._drop()
             return
-        if msg.child_frame_id and self.cmd.stamped:
-            self.cmd.msg.header.frame_id = msg.child_frame_id
-        self._take(pose, msg.header, self.odom_origin)
+        if child and self.cmd.stamped:
+            self.cmd.msg.header.frame_id = child
+        self._take(pose, _Header(Time(sec=sec, nanosec=nsec), frame), self.odom_origin)
 
     @quiet_at_shutdown
     def _on_world_pose(self, msg: PoseStamped) -> None:
@@ -443,6 +461,7 @@ class AgentNode(Node):
                 throttle_duration_sec=1.0)
             return
         pose = self.pose
+        self._now_ns = now.nanoseconds  # the others' poses are judged on the same instant
         delay = min(self.link_latency, age)  # the way back is taken to be as long as the way here
         if self.delay_compensation and age > 0.0:
             pose = predict(pose, stamp_s, now_s + delay, self.log, delay)
@@ -456,9 +475,19 @@ class AgentNode(Node):
         dropped = self.book.dropped
         d = self.law.control_point_offset
         pairs = self._other_index if not dropped else [(r, j) for r, j in self._other_index if r not in dropped]
+        realtime = self.mode != "lockstep"
+        if realtime and not self._now_ns:
+            self._now_ns = self.get_clock().now().nanoseconds
         if self.feed.offset == d:  # the control points, computed once per pose for every agent of the process
             pts = self.feed.points
-            others = [(j, p[0], p[1], p[2]) for r, j in pairs if (p := pts.get(r)) is not None]
+            if not realtime:
+                others = [(j, p[0], p[1]) for r, j in pairs if (p := pts.get(r)) is not None]
+            else:  # like its own, a pose stamped more than odom_timeout ago is not used
+                oldest = self._now_ns - int(self.odom_timeout * 1e9)
+                others = [(j, p[0], p[1]) for r, j in pairs if (p := pts.get(r)) is not None and p[2] >= oldest]
+                if len(others) < len(pairs):  # some missing or stale: count the stale ones
+                    self.neighbour_stale += sum(1 for r, _ in pairs if (p := pts.get(r)) is not None and p[2] < oldest)
+            realtime = False  # done
         else:
             others = []
             for r, j in pairs:
@@ -466,10 +495,10 @@ class AgentNode(Node):
                 if last is not None:
                     x, y, th = last[1]
                     others.append((j, x + d * math.cos(th), y + d * math.sin(th), last[0]))
-        if self.mode == "lockstep":
+        if not realtime:
             others = [o[:3] for o in others]
         else:  # real time: like its own, a pose stamped more than odom_timeout ago is not used
-            oldest = self.get_clock().now().nanoseconds - int(self.odom_timeout * 1e9)
+            oldest = self._now_ns - int(self.odom_timeout * 1e9)
             fresh = [o[:3] for o in others if o[3] >= oldest]
             self.neighbour_stale += len(others) - len(fresh)
             others = fresh

@@ -30,8 +30,8 @@ from ..core.stamps import NS
 from ..core.unicycle import quaternion_to_yaw
 from .interfaces import TARGET_QOS, odom_topic
 
-__all__ = ["PoseFeed", "TARGET", "TARGET_VELOCITY", "odometry_pose_cdr", "pose_stamped_cdr", "pose_stamped_pose_cdr",
-           "twist_stamped_cdr", "robot_pose_topic"]
+__all__ = ["PoseFeed", "TARGET", "TARGET_VELOCITY", "odometry_pose_cdr", "odometry_cdr", "pose_stamped_cdr",
+           "pose_stamped_pose_cdr", "twist_stamped_cdr", "robot_pose_topic"]
 
 
 def robot_pose_topic(pose_source: str, template: str, robot: str) -> str:
@@ -73,6 +73,30 @@ def odometry_pose_cdr(data: bytes):
     if not _finite(x, y, qx, qy, qz, qw):
         return None
     return stamp, (x, y, quaternion_to_yaw(qx, qy, qz, qw))
+
+
+def _string(data: bytes, order: str, off: int) -> tuple[str, int]:
+    """A CDR string at ``off`` (from the end of the encapsulation): ``(text, offset after)``."""
+    off = _align(off, 4)
+    (n,) = struct.unpack_from(order + "I", data, 4 + off)
+    if n > len(data):
+        raise struct.error("string longer than the message")
+    text = bytes(data[4 + off + 4:4 + off + 4 + max(n - 1, 0)]).decode("utf-8", "replace")
+    return text, off + 4 + n
+
+
+def odometry_cdr(data: bytes):
+    """What an agent reads of its own serialized nav_msgs/Odometry: ``(sec, nanosec,
+    frame_id, child_frame_id, (x, y, theta))``, the pose ``None`` when a pose field is not
+    finite; raises ``struct.error`` on bytes too short for the message (tested against
+    rclpy's serialisation)."""
+    order = "<" if data[1] & 1 else ">"
+    sec, nsec = struct.unpack_from(order + "iI", data, 4)
+    frame, off = _string(data, order, 8)
+    child, off = _string(data, order, off)
+    x, y, _, qx, qy, qz, qw = struct.unpack_from(order + "7d", data, 4 + _align(off, 8))
+    pose = (x, y, quaternion_to_yaw(qx, qy, qz, qw)) if _finite(x, y, qx, qy, qz, qw) else None
+    return sec, nsec, frame, child, pose
 
 
 def pose_stamped_cdr(data: bytes):
@@ -119,9 +143,36 @@ class PoseFeed:
         self.offset = None  # the control-point offset d of the agents that use it (m)
         self.points: dict[str, tuple[float, float, int]] = {}  # each robot's latest control point (m) and stamp
         self.latest: dict[str, tuple | None] = {}
-        self.subscriptions: dict[str, object] = {}  # topic -> subscription
+        self.subscriptions: dict[str, object] = {}  # topic -> subscription, the sources wanted
         self.listeners: dict[object, Callable[[str, int], None]] = {}
         self.dropped = 0  # messages with a non-finite field
+        self._subs: dict[str, object] = {}  # topic -> subscription, every one this feed made
+        self._sources: dict[str, Callable[[bytes], None]] = {}  # topic -> its handler as a wanted source
+        self._owners: dict[str, Callable[[bytes], None]] = {}  # topic -> an agent's own odometry callback
+
+    def _subscription(self, kind, topic: str, qos):
+        """The one subscription of ``topic`` (made on first use): each message goes to the
+        agent whose own odometry it is, then to the feed's sources."""
+        sub = self._subs.get(topic)
+        if sub is None:
+            sub = self._subs[topic] = self.node.create_subscription(
+                kind, topic, lambda m, t=topic: self._dispatch(t, m), qos, raw=True)
+        return sub
+
+    def _dispatch(self, topic: str, data: bytes) -> None:
+        owner = self._owners.get(topic)
+        if owner is not None:
+            owner(data)
+        source = self._sources.get(topic)
+        if source is not None:
+            source(data)
+
+    def own(self, topic: str, callback: Callable[[bytes], None], qos):
+        """An agent's own odometry (nav_msgs/Odometry on the resolved ``topic``) through this
+        feed: ``callback(bytes)`` for each message, from the same subscription as the other
+        agents of the process use for that robot (one delivery, not two).  Returns it."""
+        self._owners[topic] = callback
+        return self._subscription(Odometry, topic, qos)
 
     def want(self, robots=(), target_pose: str = "", target_twist: str = "", offset: float | None = None) -> None:
         """Subscribe to the poses of ``robots`` and to the target's topics (empty: none),
@@ -135,17 +186,16 @@ class PoseFeed:
             topic = robot_pose_topic(self.pose_source, self.world_pose_topic, r)
             if topic not in self.subscriptions:
                 self.latest.setdefault(r, None)
-                self.subscriptions[topic] = self.node.create_subscription(
-                    kind, topic, lambda m, r=r: self._on(r, decode, m), self.qos, raw=True)
+                self._sources[topic] = lambda m, r=r: self._on(r, decode, m)
+                self.subscriptions[topic] = self._subscription(kind, topic, self.qos)
         if target_pose and target_pose not in self.subscriptions:
             self.latest.setdefault(TARGET, None)
-            self.subscriptions[target_pose] = self.node.create_subscription(
-                PoseStamped, target_pose, lambda m: self._on(TARGET, pose_stamped_cdr, m), TARGET_QOS, raw=True)
+            self._sources[target_pose] = lambda m: self._on(TARGET, pose_stamped_cdr, m)
+            self.subscriptions[target_pose] = self._subscription(PoseStamped, target_pose, TARGET_QOS)
         if target_twist and target_twist not in self.subscriptions:
             self.latest.setdefault(TARGET_VELOCITY, None)
-            self.subscriptions[target_twist] = self.node.create_subscription(
-                TwistStamped, target_twist, lambda m: self._on(TARGET_VELOCITY, twist_stamped_cdr, m), TARGET_QOS,
-                raw=True)
+            self._sources[target_twist] = lambda m: self._on(TARGET_VELOCITY, twist_stamped_cdr, m)
+            self.subscriptions[target_twist] = self._subscription(TwistStamped, target_twist, TARGET_QOS)
 
     def _on(self, source: str, decode, data: bytes) -> None:
         try:

@@ -122,6 +122,8 @@ class AgentNode(Node):
         self._pending = None  # lockstep: stamp (ns) of the step waiting for the others
         self._last_inputs = ((), None, None)  # (others, target, target velocity) of the last command
         self._now_ns = 0  # realtime: this node's clock (ns) at the control tick being computed
+        self._rx_ns = 0  # realtime: this node's clock (ns) when the pose being taken arrived
+        self._stamp_ns = 0  # stamp (ns) of the latest accepted pose
         self._need: set[str] = set()  # lockstep: the sources that step still waits for
         self._wait_since = 0.0
         self._overdue_since = None  # lockstep: when the wait was first seen overdue
@@ -138,7 +140,7 @@ class AgentNode(Node):
 
         self.pose = None  # latest (x, y, theta) in the world frame (m, m, rad)
         self.sign = None  # side sign per obstacle, fixed from the first control point
-        self.last_odom_rx = None  # rclpy Time of the latest accepted pose (this node's clock)
+        self.last_odom_rx = None  # this node's clock (ns) at the latest accepted pose
         self.stopped = False  # realtime: a zero command was sent for a missing pose
         self.dropped = 0  # pose messages with a non-finite field
         self.out_of_order = 0  # pose messages stamped before the newest one seen
@@ -333,6 +335,12 @@ class AgentNode(Node):
             return
         self._take(pose, msg.header, None)
 
+    def _clock_ns(self) -> int:
+        """This node's clock now (ns): ``get_clock().now()`` without building a ``Time``."""
+        clock = self.get_clock()
+        with clock.handle:
+            return clock.handle.get_now().nanoseconds
+
     def _drop(self) -> None:
         self.dropped += 1
         self.get_logger().warning("dropped a pose message with a non-finite field (counting further drops)",
@@ -352,7 +360,8 @@ class AgentNode(Node):
                     "(out of order; counting further ones)", once=True)
                 return False
         if self.mode == "realtime":
-            age = (self.get_clock().now().nanoseconds - stamp) * 1e-9
+            self._rx_ns = rx = self._clock_ns()
+            age = (rx - stamp) * 1e-9
             if age > self.odom_timeout:
                 self.stale += 1
                 self.get_logger().warning(
@@ -375,6 +384,7 @@ class AgentNode(Node):
             self._frame = header.frame_id or "world"
         self.pose = pose
         self._stamp = header.stamp
+        self._stamp_ns = stamp
         self.odom_rx_monotonic = time.monotonic()
         if self.sign is None:
             self.sign = self._side_sign(pose)
@@ -399,9 +409,9 @@ class AgentNode(Node):
                         self._watchdog_timer.reset()
             self._show(header, stamp)
             return
-        self.last_odom_rx = self.get_clock().now()
+        self.last_odom_rx = self._rx_ns  # read by _accept for this message
         # the link's latency, measured on this message: its stamp against its arrival
-        self.link_latency = max(0.0, (self.last_odom_rx.nanoseconds - stamp) * 1e-9)
+        self.link_latency = max(0.0, (self.last_odom_rx - stamp) * 1e-9)
         if self.stopped:
             self.stopped = False
             self.get_logger().info("poses are back: resuming")
@@ -439,8 +449,8 @@ class AgentNode(Node):
                 self.get_logger().warning(
                     f"no {', '.join(self._source_name(s) for s in late)} for more than neighbour_timeout "
                     f"{self.book.timeout:g} s: dropped from the neighbour set until it arrives again")
-        now = self.get_clock().now()
-        silent = (now - self.last_odom_rx).nanoseconds * 1e-9
+        now_ns = self._clock_ns()
+        silent = (now_ns - self.last_odom_rx) * 1e-9
         if silent > self.odom_timeout:
             if not self.stopped:
                 self.stopped = True
@@ -448,8 +458,8 @@ class AgentNode(Node):
                 self.get_logger().warning(
                     f"no pose for {silent:.2f} s (> odom_timeout {self.odom_timeout:g} s): stopped, waiting")
             return
-        now_s = now.nanoseconds * 1e-9
-        stamp_s = stamp_ns(self._stamp) * 1e-9
+        now_s = now_ns * 1e-9
+        stamp_s = self._stamp_ns * 1e-9
         age = max(0.0, now_s - stamp_s)  # a stamp from the future (clock skew): taken as fresh
         self.pose_age = age
         if age > self.max_pose_age:
@@ -461,7 +471,7 @@ class AgentNode(Node):
                 throttle_duration_sec=1.0)
             return
         pose = self.pose
-        self._now_ns = now.nanoseconds  # the others' poses are judged on the same instant
+        self._now_ns = now_ns  # the others' poses are judged on the same instant
         delay = min(self.link_latency, age)  # the way back is taken to be as long as the way here
         if self.delay_compensation and age > 0.0:
             pose = predict(pose, stamp_s, now_s + delay, self.log, delay)

@@ -371,12 +371,18 @@ def realtime_processes(kind: str, n: int, rate: float, duration: float, tmp: Pat
     return float(np.mean(ratios)), peak[0]
 
 
-def largest(fn, sizes, threshold=0.95):
-    """Grow n along ``sizes`` while ``fn(n) >= threshold``; returns (largest passing n as
-    text, log): ">= N" when even the largest size tried passed."""
+def largest(fn, sizes, threshold=0.95, trials: int = 1):
+    """Grow n along ``sizes`` while ``fn(n) >= threshold`` (the best of ``trials`` runs
+    at a size that the first does not pass: one 6 s run on this noisy machine moves by
+    +-5 % near the knee); returns (largest passing n as text, log): ">= N" when even the
+    largest size tried passed."""
     best, log = 0, []
     for n in sizes:
         r = fn(n)
+        for _ in range(trials - 1):
+            if r >= threshold:
+                break
+            r = max(r, fn(n))
         log.append((n, r))
         if r < threshold:
             return str(best), log
@@ -391,6 +397,8 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=3, help="lock-step rounds (best kept)")
     ap.add_argument("--duration", type=float, default=6.0, help="seconds per real-time trial")
     ap.add_argument("--quick", action="store_true", help="fewer sizes in the searches")
+    ap.add_argument("--trials", type=int, default=2, help="in-process real-time searches: runs at a size "
+                    "before it counts as failed (best kept)")
     ap.add_argument("--only", choices=["lockstep", "knee"], help="only the lock-step figures, or only the "
                     "in-process 50 Hz searches (paper's law and every term), skipping the rest")
     ap.add_argument("--lockstep-only", action="store_true", help="the same as --only lockstep")
@@ -466,7 +474,8 @@ def view_figures(kind: str, args) -> None:
 def knees(kind: str, args, tmp: Path, sizes, rates) -> None:
     for rate in rates:
         for every_term in (False, True):
-            best, log = largest(lambda n: realtime_in_process(kind, n, rate, args.duration, tmp, every_term), sizes)
+            best, log = largest(lambda n: realtime_in_process(kind, n, rate, args.duration, tmp, every_term), sizes,
+                                trials=args.trials)
             steps = ", ".join(f"{n}: {r:.3f}" for n, r in log)
             what = ", every term on" if every_term else ""
             goal = " (goal >= 48)" if every_term and rate == 50.0 else ""

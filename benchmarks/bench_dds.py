@@ -431,10 +431,10 @@ def lockstep_figures(kind: str, args) -> None:
     raws, ours, rtfs, all_steps, all_rtfs = [], [], [], [], []
     for _ in range(args.rounds):  # interleaved, best of each: the machine is noisy
         raws.append(raw_pingpong(6, args.steps, kind))
-        o, rtf = formation_lockstep(kind, args.steps)
+        o, rtf = formation_lockstep(kind, args.steps, view=False)
         ours.append(o)
         rtfs.append(rtf)
-        o, rtf = formation_lockstep(kind, args.steps, every_term=True)
+        o, rtf = formation_lockstep(kind, args.steps, every_term=True, view=False)
         all_steps.append(o)
         all_rtfs.append(rtf)
     pairs = sorted(o / r for o, r in zip(ours, raws))

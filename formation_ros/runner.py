@@ -728,8 +728,9 @@ def _stop_all(started) -> None:
     killed = _stop([p for s, p in started if s.executable != "recorder"])
     killed += _stop([p for s, p in started if s.executable == "recorder"])
     if killed:
-        print(f"formation-ros: killed {len(killed)} node process(es) that did not stop on SIGTERM",
-              file=sys.stderr)
+        names = [node_name(s) for s, p in started if p.pid in killed]
+        print(f"formation-ros: killed {len(killed)} node process(es) that did not stop within 20 s of SIGTERM "
+              f"({', '.join(names)})", file=sys.stderr)
 
 
 def _agent_counters(specs, folder: Path) -> list:

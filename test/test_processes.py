@@ -288,6 +288,9 @@ def test_killed_recorder_is_one_line_and_no_traceback(paper_path, tmp_path, doma
             cli.kill()
     assert cli.returncode == 1, err
     lines = [x for x in err.splitlines() if x.strip()]
+    # under load a node may take longer than the 20 s grace to exit: the runner kills it and says so
+    if len(lines) == 2 and lines[0].startswith("formation-ros: killed ") and "did not stop within 20 s" in lines[0]:
+        lines = lines[1:]
     assert lines == ["formation-ros: error: the recorder process exited early (code -9)"], err
     clean_stderr(err)
 

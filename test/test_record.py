@@ -245,8 +245,9 @@ def test_recorder_finishes_the_file_on_signal(tmp_path, ros_context, domain_id, 
              between=lambda: tw.publish(20))  # the recorder is matched and writing
         assert proc.poll() is None
         first = tw.next
-        tw.publish(200)  # every one of these must be in the file
-        wait_until_in_file(out, float(tw.next - 1))
+        for _ in range(4):  # every one of these 200 must be in the file; in bursts the queues hold
+            tw.publish(50)  # (a loaded recorder may lag, and a full keep-last queue replaces samples)
+            wait_until_in_file(out, float(tw.next - 1))
         proc.send_signal(sig)
         _, err = proc.communicate(timeout=20)
         tw.node.destroy_node()

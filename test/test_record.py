@@ -192,11 +192,13 @@ class Twister:
     def __init__(self, ros_context):
         from geometry_msgs.msg import Twist
         from rclpy.node import Node
+        from rclpy.qos import QoSProfile
 
         from formation_ros.nodes.interfaces import QOS
 
         self.node = Node("pub", context=ros_context)
-        self.pub = self.node.create_publisher(Twist, "/r0/cmd_vel", QOS)
+        qos = QoSProfile(depth=1000, reliability=QOS.reliability)  # no sample replaced before it is acked
+        self.pub = self.node.create_publisher(Twist, "/r0/cmd_vel", qos)
         self.msg, self.next = Twist(), 0
         deadline = time.monotonic() + 20
         while self.pub.get_subscription_count() < 1:

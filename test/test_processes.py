@@ -180,8 +180,9 @@ def test_node_executables_refuse_bad_parameters_files_in_one_line(tmp_path, exe,
 
 # -- hostile input and signals (issue 11) -----------------------------------------------------
 
-def many_robots(tmp_path, n, duration=1.0, mode="lockstep"):
-    """A scenario file of ``n`` robots on a 3 m circle."""
+def many_robots(tmp_path, n, duration=1.0, mode="lockstep", step_timeout=None):
+    """A scenario file of ``n`` robots on a 3 m circle (``step_timeout``: how long the
+    simulator waits for the agents to match, default the scenario's 5 s)."""
     import math
 
     import yaml
@@ -194,6 +195,8 @@ def many_robots(tmp_path, n, duration=1.0, mode="lockstep"):
         "simulator": {"ros__parameters": {"initial_poses": {
             r: [3 * math.cos(2 * math.pi * i / n + 0.1), 3 * math.sin(2 * math.pi * i / n + 0.1),
                 2 * math.pi * i / n + 0.1 + math.pi] for i, r in enumerate(names)}}}}
+    if step_timeout is not None:
+        doc["simulator"]["ros__parameters"]["step_timeout"] = step_timeout
     path = tmp_path / f"n{n}.yaml"
     path.write_text(yaml.safe_dump(doc))
     return path
@@ -298,7 +301,8 @@ def test_killed_recorder_is_one_line_and_no_traceback(paper_path, tmp_path, doma
 def test_agents_stopped_mid_publish_print_nothing(tmp_path, domain_id, shm_clean):
     """Real time, one process per node: the agents are stopped while their timers publish
     (what benchmarks/bench_dds.py does dozens of times): no [FATAL] dump, no traceback."""
-    path = many_robots(tmp_path, 12, duration=3.0, mode="realtime")
+    # 12 agent processes discover each other in 5 s unless the machine is loaded: then more
+    path = many_robots(tmp_path, 12, duration=3.0, mode="realtime", step_timeout=30.0)
     cli = cli_proc("run", path, "--processes", "-q", domain_id=domain_id)
     out, err = cli.communicate(timeout=180)
     assert cli.returncode == 0, err

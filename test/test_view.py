@@ -19,6 +19,17 @@ LAW = LawParams(target=[0.0, 0.0], circle_radius=0.1, obstacle_centers=[[1.2, 0.
 
 # -- pure ------------------------------------------------------------------------------------
 
+def test_stamp_grid_keeps_the_rate_on_jittery_stamps_and_restarts_after_a_gap():
+    from formation_ros.core.stamps import StampGrid
+
+    g = StampGrid(100)
+    taken = [t for t in (0, 40, 99, 103, 150, 198, 205, 299, 301, 1000, 1050, 1100) if g.take(t)]
+    assert taken == [0, 103, 205, 301, 1000, 1100]  # the grid 0, 100, 200, 300; a gap starts it again
+    assert g.due_ns() == 1200
+    g.restart()
+    assert g.due_ns() == -math.inf and g.take(5) and g.due_ns() == 105
+
+
 def test_circle_points_are_closed_and_on_the_circle():
     pts = circle_points((1.0, -2.0), 0.3, 64)
     assert pts.shape == (65, 2) and np.array_equal(pts[0], pts[-1])

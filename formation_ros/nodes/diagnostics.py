@@ -21,7 +21,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 
 from ..core.health import AgentState, Health, assess
-from ..core.stamps import seconds_ns
+from ..core.stamps import StampGrid, seconds_ns
 from .interfaces import DIAGNOSTICS_QOS, DIAGNOSTICS_TOPIC, quiet_events
 
 __all__ = ["status_message", "AgentDiagnostics"]
@@ -46,7 +46,7 @@ class AgentDiagnostics:
         self.enabled = False
         self._pub = None
         self._timer = None
-        self._next_ns = None
+        self._grid = StampGrid()
         self._last_sent = -float("inf")  # monotonic s
         self.sent = 0
         self.last: Health | None = None
@@ -54,7 +54,7 @@ class AgentDiagnostics:
     def configure(self, values: dict) -> None:
         self.enabled = bool(values["diagnostics"])
         self.period = 1.0 / values["diagnostics_rate"]
-        self.period_ns = seconds_ns(self.period)
+        self._grid.period_ns = seconds_ns(self.period)
         if self._timer is not None:
             self.node.destroy_timer(self._timer)
             self._timer = None
@@ -63,19 +63,13 @@ class AgentDiagnostics:
         if self._pub is None:
             self._pub = self.node.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS,
                                                    event_callbacks=quiet_events())
-        self._next_ns = None
+        self._grid.restart()
         # wall time, whatever the node's clock: it reports an agent that receives nothing
         self._timer = self.node.create_timer(self.period, self._on_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def on_odometry(self, stamp_ns: int) -> None:
-        if not self.enabled or (self._next_ns is not None and stamp_ns < self._next_ns):
-            return
-        # on a grid of the period (jittery odometry keeps the rate), restarted after a gap
-        nxt = stamp_ns + self.period_ns
-        if self._next_ns is not None and stamp_ns - self._next_ns < self.period_ns:
-            nxt = self._next_ns + self.period_ns
-        self._next_ns = nxt
-        self.publish()
+        if self.enabled and self._grid.take(stamp_ns):
+            self.publish()
 
     def _on_timer(self) -> None:
         if time.monotonic() - self._last_sent >= 0.999 * self.period:
@@ -93,14 +87,12 @@ class AgentDiagnostics:
 
     def restart(self) -> None:
         """Time went back (a new run, a replay): report at the next odometry."""
-        self._next_ns = None
+        self._grid.restart()
 
     def due_ns(self) -> float:
         """The odometry stamp (ns) from which the next call may publish: the caller may skip
         the calls before it (``inf`` when off)."""
-        if not self.enabled:
-            return math.inf
-        return -math.inf if self._next_ns is None else self._next_ns
+        return self._grid.due_ns() if self.enabled else math.inf
 
     def publishers(self) -> list:
         return [self._pub] if self._pub is not None else []

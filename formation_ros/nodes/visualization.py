@@ -33,7 +33,7 @@ from std_msgs.msg import ColorRGBA, Float64
 from visualization_msgs.msg import Marker, MarkerArray
 
 from ..core.law import LawParams
-from ..core.stamps import seconds_ns
+from ..core.stamps import StampGrid, seconds_ns
 from ..core.visual import (
     Trail, circle_points, robot_colour, side_label, side_line,
 )
@@ -233,7 +233,7 @@ class Visualizer:
         self._pubs = None
         self._template = None
         self._template_sign = None
-        self._next_ns = None
+        self._grid = StampGrid()
         self.published = 0  # marker arrays sent (tests, benchmarks)
 
     def configure(self, values: dict, law: LawParams, frame: str = "odom") -> None:
@@ -244,7 +244,7 @@ class Visualizer:
         self._obstacles = [(float(o[0]), float(o[1]), float(r))
                            for o, r in zip(law.obstacle_centers, law.obstacle_radii)]
         self._target = (float(law.target[0]), float(law.target[1]))
-        self.period_ns = seconds_ns(1.0 / values["visualization_rate"])
+        self._grid.period_ns = seconds_ns(1.0 / values["visualization_rate"])
         self.scale = values["marker_scale"]
         shape = (values["trail_length"], values["trail_spacing"], frame)
         if getattr(self, "_trail_shape", None) != shape:  # a gain change keeps the trail
@@ -269,19 +269,17 @@ class Visualizer:
                 "clearance": pub(Float64, clearance_topic(self.name), MARKER_QOS),
             }
             self._target_msg, self._clearance_msg = Float64(), Float64()
-        self._next_ns = None
+        self._grid.restart()
         self._pubs["scene"].publish(scene_markers(law, frame, node.get_clock().now().to_msg(), self.scale))
 
     def restart(self) -> None:
         """Time went back (a new run, a replay): report at the next odometry."""
-        self._next_ns = None
+        self._grid.restart()
 
     def due_ns(self) -> float:
         """The odometry stamp (ns) from which the next call may publish: the caller may skip
         the calls before it (``inf`` when off)."""
-        if not self.enabled:
-            return math.inf
-        return -math.inf if self._next_ns is None else self._next_ns
+        return self._grid.due_ns() if self.enabled else math.inf
 
     def publishers(self) -> list:
         return list(self._pubs.values()) if self._pubs else []
@@ -305,13 +303,8 @@ class Visualizer:
 
     def on_odometry(self, stamp, stamp_ns: int, pose, sign) -> None:
         """A new odometry ``pose`` (x, y, theta) stamped ``stamp`` (``stamp_ns`` ns)."""
-        if not self.enabled or (self._next_ns is not None and stamp_ns < self._next_ns):
+        if not self.enabled or not self._grid.take(stamp_ns):
             return
-        # on a grid of the period (jittery odometry keeps the rate), restarted after a gap
-        nxt = stamp_ns + self.period_ns
-        if self._next_ns is not None and stamp_ns - self._next_ns < self.period_ns:
-            nxt = self._next_ns + self.period_ns
-        self._next_ns = nxt
         law, pubs, scale = self.law, self._pubs, self.scale
         x, y, th = pose
         c, s = math.cos(th), math.sin(th)

@@ -485,33 +485,24 @@ class AgentNode(Node):
         dropped = self.book.dropped
         d = self.law.control_point_offset
         pairs = self._other_index if not dropped else [(r, j) for r, j in self._other_index if r not in dropped]
-        realtime = self.mode != "lockstep"
-        if realtime and not self._now_ns:
-            self._now_ns = self.get_clock().now().nanoseconds
         if self.feed.offset == d:  # the control points, computed once per pose for every agent of the process
             pts = self.feed.points
-            if not realtime:
-                others = [(j, p[0], p[1]) for r, j in pairs if (p := pts.get(r)) is not None]
-            else:  # like its own, a pose stamped more than odom_timeout ago is not used
-                oldest = self._now_ns - int(self.odom_timeout * 1e9)
-                others = [(j, p[0], p[1]) for r, j in pairs if (p := pts.get(r)) is not None and p[2] >= oldest]
-                if len(others) < len(pairs):  # some missing or stale: count the stale ones
-                    self.neighbour_stale += sum(1 for r, _ in pairs if (p := pts.get(r)) is not None and p[2] < oldest)
-            realtime = False  # done
-        else:
-            others = []
-            for r, j in pairs:
+        else:  # another offset than the feed's: this agent's own
+            pts = {}
+            for r, _ in pairs:
                 last = self.feed.latest.get(r)
                 if last is not None:
                     x, y, th = last[1]
-                    others.append((j, x + d * math.cos(th), y + d * math.sin(th), last[0]))
-        if not realtime:
-            others = [o[:3] for o in others]
+                    pts[r] = (x + d * math.cos(th), y + d * math.sin(th), last[0])
+        if self.mode == "lockstep":
+            others = [(j, p[0], p[1]) for r, j in pairs if (p := pts.get(r)) is not None]
         else:  # real time: like its own, a pose stamped more than odom_timeout ago is not used
+            if not self._now_ns:
+                self._now_ns = self.get_clock().now().nanoseconds
             oldest = self._now_ns - int(self.odom_timeout * 1e9)
-            fresh = [o[:3] for o in others if o[3] >= oldest]
-            self.neighbour_stale += len(others) - len(fresh)
-            others = fresh
+            others = [(j, p[0], p[1]) for r, j in pairs if (p := pts.get(r)) is not None and p[2] >= oldest]
+            if len(others) < len(pairs):  # some missing or stale: count the stale ones
+                self.neighbour_stale += sum(1 for r, _ in pairs if (p := pts.get(r)) is not None and p[2] < oldest)
         target = target_velocity = None
         if self.target_pose_topic:
             last = self.feed.latest.get(TARGET)

@@ -17,7 +17,7 @@ from nav_msgs.msg import Odometry
 from formation_ros.core.metrics import score_poses
 from formation_ros.nodes.interfaces import QOS
 from formation_ros.nodes.relay import RelayNode
-from formation_ros.runner import RunError, RunOptions, run_in_process, run_processes
+from formation_ros.runner import RunError, RunOptions, executable, run_in_process, run_processes
 
 
 @pytest.mark.realtime
@@ -111,6 +111,11 @@ def test_runner_survives_a_dead_agent_and_scores_every_robot(paper_path, ros, do
     try:
         victim = poll(lambda: process_with(proc.pid, "__ns:=/robot_2"), timeout=60, what="robot_2's agent")
         wait_for(ros.executor, lambda: xs and xs[-1] < 2.7, timeout=60, what="robot_2 to move 0.3 m")
+
+        def on_disk():  # robot_2's odometry in the chunks flushed so far
+            return [m for m in read_bag(bag).messages if m.topic == "/robot_2/odom"]
+
+        before = poll(lambda: on_disk() or None, timeout=60, what="a flushed chunk with robot_2's odometry")
         os.kill(victim, signal.SIGKILL)
         out, err = proc.communicate(timeout=120)
     finally:
@@ -123,6 +128,49 @@ def test_runner_survives_a_dead_agent_and_scores_every_robot(paper_path, ros, do
     assert all(r["final_radius_error"] < 1e-3 for r in rep["robots"] if r["name"] != "robot_2"), out
     stuck = next(r for r in rep["robots"] if r["name"] == "robot_2")
     assert stuck["final_radius_error"] > 0.05  # it stopped where its agent died
+
+
+@pytest.mark.processes
+@pytest.mark.realtime
+def test_runner_survives_a_dead_recorder_and_the_file_stays_readable(paper_path, ros, tmp_path, domain_id,
+                                                                     shm_clean):
+    """run --processes --bag, real time: the recorder is SIGKILLed once the robots move
+    (the simulator is up, so the start is over): the run goes on with one warning naming
+    it, scores every robot, exits 3 (degraded), and the file is readable up to its last
+    chunk."""
+    import json
+
+    from formation_ros.recording.bag import read_bag
+
+    xs = []
+    ros.probe().create_subscription(Odometry, "/robot_2/odom", lambda m: xs.append(m.pose.pose.position.x), QOS)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+    bag = tmp_path / "k.mcap"
+    proc = subprocess.Popen([sys.executable, "-m", "formation_ros.cli", "run", str(paper_path), "--processes",
+                             "--mode", "realtime", "--duration", "10", "--json", "-q", "--bag", str(bag)],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        victim = poll(lambda: process_with(proc.pid, executable("recorder")[-1]), timeout=60,
+                      what="the recorder process")
+        wait_for(ros.executor, lambda: xs and xs[-1] < 2.7, timeout=60, what="robot_2 to move 0.3 m")
+
+        def on_disk():  # robot_2's odometry in the chunks flushed so far
+            return [m for m in read_bag(bag).messages if m.topic == "/robot_2/odom"]
+
+        before = poll(lambda: on_disk() or None, timeout=60, what="a flushed chunk with robot_2's odometry")
+        os.kill(victim, signal.SIGKILL)
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 3, err
+    warned = [x for x in err.splitlines() if "exited during the run" in x]
+    assert warned == ["formation-ros: warning: the recorder process exited during the run (code -9); "
+                      "the run goes on without it"], err
+    assert "Traceback" not in err
+    rep = json.loads(out)
+    assert [r["name"] for r in rep["robots"]] == [f"robot_{i}" for i in range(6)]
+    assert len(on_disk()) >= len(before)  # nothing flushed before the kill is lost
 
 
 @pytest.mark.processes

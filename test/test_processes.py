@@ -272,7 +272,11 @@ def test_closed_stdout_ends_quietly_with_141(paper_path, domain_id):
     assert err == "", err
 
 
-def test_killed_recorder_is_one_line_and_no_traceback(paper_path, tmp_path, domain_id, shm_clean):
+def test_recorder_killed_while_nodes_start_is_one_line_and_no_traceback(paper_path, tmp_path, domain_id, shm_clean):
+    """The recorder is SIGKILLed as soon as its process exists, so always before it joins
+    the graph and before the runner starts the simulator: the start fails with one line
+    naming it (a run that was asked for a bag never goes on without one it never had).
+    The recorder killed during the run: test_faults.py."""
     cli = cli_proc("run", paper_path, "--processes", "--mode", "realtime", "--bag", tmp_path / "k.mcap", "-q",
                    domain_id=domain_id)
     try:
@@ -280,12 +284,11 @@ def test_killed_recorder_is_one_line_and_no_traceback(paper_path, tmp_path, doma
         rec = []
         while not rec:
             assert time.monotonic() < deadline and cli.poll() is None, cli.communicate()
-            time.sleep(0.1)
+            time.sleep(0.05)
             rec = [k for k in children_of(cli.pid)
                    if "recorder" in open(f"/proc/{k}/cmdline").read().split("\0")[1]]
-        time.sleep(3.0)  # the run is on
         os.kill(rec[0], signal.SIGKILL)
-        out, err = cli.communicate(timeout=60)
+        out, err = cli.communicate(timeout=120)
     finally:
         if cli.poll() is None:
             cli.kill()

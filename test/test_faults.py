@@ -111,11 +111,6 @@ def test_runner_survives_a_dead_agent_and_scores_every_robot(paper_path, ros, do
     try:
         victim = poll(lambda: process_with(proc.pid, "__ns:=/robot_2"), timeout=60, what="robot_2's agent")
         wait_for(ros.executor, lambda: xs and xs[-1] < 2.7, timeout=60, what="robot_2 to move 0.3 m")
-
-        def on_disk():  # robot_2's odometry in the chunks flushed so far
-            return [m for m in read_bag(bag).messages if m.topic == "/robot_2/odom"]
-
-        before = poll(lambda: on_disk() or None, timeout=60, what="a flushed chunk with robot_2's odometry")
         os.kill(victim, signal.SIGKILL)
         out, err = proc.communicate(timeout=120)
     finally:

@@ -223,7 +223,7 @@ def test_an_agent_reads_its_own_odometry_from_cdr_bytes_as_rclpy_serialises_it()
     from rclpy.serialization import serialize_message
 
     from formation_ros.nodes.interfaces import odom_pose
-    from formation_ros.nodes.neighbours import odometry_cdr
+    from formation_ros.nodes.cdr import odometry_cdr
 
     rng = np.random.default_rng(2)
     for k in range(300):
@@ -253,9 +253,8 @@ def test_the_feed_reads_poses_from_cdr_bytes_as_rclpy_serialises_them():
     from rclpy.serialization import serialize_message
 
     from formation_ros.core.unicycle import yaw_to_quaternion
-    from formation_ros.nodes.neighbours import (
-        odometry_pose_cdr, pose_stamped_cdr, pose_stamped_pose_cdr, robot_pose_topic, twist_stamped_cdr,
-    )
+    from formation_ros.nodes.cdr import odometry_pose_cdr, pose_stamped_cdr, pose_stamped_pose_cdr, twist_stamped_cdr
+    from formation_ros.nodes.neighbours import robot_pose_topic
 
     for frame, child in (("odom", "r/base_link"), ("", ""), ("a_long_frame_name", "x")):
         m = odom_msg(1.25, -3.5, 2.0, 123_456_789_012)

@@ -70,7 +70,8 @@ from ..core.unicycle import planar_pose, yaw_to_quaternion
 from .diagnostics import AgentDiagnostics
 from .graph import PublisherWatch
 from .interfaces import CmdVel, stamp_ns, topic_qos
-from .neighbours import TARGET, TARGET_VELOCITY, PoseFeed, odometry_cdr
+from .cdr import odometry_cdr, pose_stamped_bytes
+from .neighbours import TARGET, TARGET_VELOCITY, PoseFeed
 from .params import LiveParameters, load_parameters
 from .process import quiet_at_shutdown
 from .visualization import Visualizer
@@ -164,7 +165,6 @@ class AgentNode(Node):
         cmd_qos.depth = 1
         self.cmd = CmdVel(self, "cmd_vel", topics["cmd_vel_type"], cmd_qos)
         self.cmd_pub = self.cmd.pub
-        self._pose_msg = PoseStamped()
         self.pose_pub = self.create_publisher(PoseStamped, "pose", topic_qos(qos, "pose", "pub"))
         if self.pose_source == "odom":
             # through the feed: one subscription per topic in the process (the other agents'
@@ -323,8 +323,8 @@ class AgentNode(Node):
         if pose is None:
             self._drop()
             return
-        if child and self.cmd.stamped:
-            self.cmd.msg.header.frame_id = child
+        if child:
+            self.cmd.frame_id = child
         self._take(pose, _Header(Time(sec=sec, nanosec=nsec), frame), self.odom_origin)
 
     @quiet_at_shutdown
@@ -545,12 +545,9 @@ class AgentNode(Node):
         self.last_command_at = time.monotonic()
         if self.first_command_at is None:
             self.first_command_at = self.last_command_at
-        msg = self._pose_msg
-        msg.header.frame_id = self._frame
-        msg.header.stamp = self._stamp
-        msg.pose.position.x, msg.pose.position.y = qx, qy
-        _, _, msg.pose.orientation.z, msg.pose.orientation.w = yaw_to_quaternion(th)
-        self.pose_pub.publish(msg)
+        stamp = self._stamp
+        _, _, qz, qw = yaw_to_quaternion(th)
+        self.pose_pub.publish(pose_stamped_bytes(stamp.sec, stamp.nanosec, self._frame, qx, qy, qz, qw))
         return v, w
 
     def stop_robot(self, repeat: int = 3, wait: float = 0.5) -> bool:

@@ -36,6 +36,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from ..core.stamps import seconds_ns, split_ns, stamp_ns
 from ..core.unicycle import planar_pose, yaw_to_quaternion
+from .cdr import twist_bytes, twist_stamped_bytes
 
 __all__ = [
     "topic_qos", "cmd_vel_class", "cmd_vel_type_name", "CmdVel",
@@ -71,24 +72,23 @@ def cmd_vel_type_name(kind: str) -> str:
 
 class CmdVel:
     """One robot's ``cmd_vel`` publisher, Twist or TwistStamped (stamped with ``clock``'s
-    time and ``frame_id``: diff_drive_controller drops commands older than its timeout)."""
+    time and ``frame_id``: diff_drive_controller drops commands older than its timeout).
+    Published as CDR bytes (:mod:`formation_ros.nodes.cdr`): no message is built."""
 
     def __init__(self, node, topic: str, kind: str, qos: QoSProfile, frame_id: str = "base_link"):
         self.stamped = kind == "twist_stamped"
-        self.msg = cmd_vel_class(kind)()
-        self.twist = self.msg.twist if self.stamped else self.msg
-        if self.stamped:
-            self.msg.header.frame_id = frame_id
+        self.frame_id = frame_id
         self.clock = node.get_clock()
-        self.pub = node.create_publisher(type(self.msg), topic, qos)
+        self.pub = node.create_publisher(cmd_vel_class(kind), topic, qos)
 
     def publish(self, v: float, w: float) -> None:
         """Publish ``(v, w)`` (m/s, rad/s): ``linear.x`` and ``angular.z``."""
-        msg = self.msg  # reused: publish() serialises at once
         if self.stamped:
-            msg.header.stamp = self.clock.now().to_msg()
-        self.twist.linear.x, self.twist.angular.z = v, w
-        self.pub.publish(msg)
+            with self.clock.handle:
+                sec, nanosec = split_ns(self.clock.handle.get_now().nanoseconds)
+            self.pub.publish(twist_stamped_bytes(sec, nanosec, self.frame_id, v, w))
+        else:
+            self.pub.publish(twist_bytes(v, w))
 
 
 def twist_of(msg):

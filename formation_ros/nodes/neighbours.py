@@ -13,7 +13,7 @@ agent, the same messages, each agent still keeping its own neighbour set and tim
 (:class:`~formation_ros.core.lockstep.NeighbourBook` over the shared ``latest``).
 Messages with a non-finite field are dropped and counted.  The feed reads only what the
 law needs (stamp, position, heading or velocity) straight from the CDR bytes
-(:func:`odometry_pose_cdr` and friends, tested against rclpy's serialisation): no
+(:mod:`formation_ros.nodes.cdr`, tested against rclpy's serialisation): no
 message object is built for the other robots' odometry.
 """
 from __future__ import annotations
@@ -26,12 +26,10 @@ from typing import Callable
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from nav_msgs.msg import Odometry
 
-from ..core.stamps import NS
-from ..core.unicycle import quaternion_to_yaw
+from .cdr import odometry_pose_cdr, pose_stamped_cdr, pose_stamped_pose_cdr, twist_stamped_cdr
 from .interfaces import TARGET_QOS, odom_topic
 
-__all__ = ["PoseFeed", "TARGET", "TARGET_VELOCITY", "odometry_pose_cdr", "odometry_cdr", "pose_stamped_cdr",
-           "pose_stamped_pose_cdr", "twist_stamped_cdr", "robot_pose_topic"]
+__all__ = ["PoseFeed", "TARGET", "TARGET_VELOCITY", "robot_pose_topic"]
 
 
 def robot_pose_topic(pose_source: str, template: str, robot: str) -> str:
@@ -43,86 +41,6 @@ def robot_pose_topic(pose_source: str, template: str, robot: str) -> str:
     name = template.replace("{robot}", robot)
     return name if name.startswith("/") else f"/{robot}/{name.lstrip('~/')}"
 
-
-# -- reading the few fields the law needs from CDR bytes ------------------------------------------
-
-def _header(data: bytes) -> tuple[str, int, int]:
-    """``(byte order, stamp_ns, offset after the header)`` of a stamped CDR message; offsets
-    count from the end of the 4-byte encapsulation, as CDR alignment does."""
-    order = "<" if data[1] & 1 else ">"  # encapsulation 0x0001: CDR little endian
-    sec, nsec, n = struct.unpack_from(order + "iII", data, 4)
-    return order, sec * NS + nsec, 12 + n
-
-
-def _align(off: int, k: int) -> int:
-    return (off + k - 1) & ~(k - 1)
-
-
-def _finite(*vals) -> bool:
-    return all(math.isfinite(v) for v in vals)
-
-
-def odometry_pose_cdr(data: bytes):
-    """``(stamp_ns, (x, y, theta))`` of a serialized nav_msgs/Odometry, or ``None`` when a
-    pose field is not finite."""
-    order, stamp, off = _header(data)
-    off = _align(off, 4)
-    (n,) = struct.unpack_from(order + "I", data, 4 + off)  # child_frame_id
-    off = _align(off + 4 + n, 8)
-    x, y, _, qx, qy, qz, qw = struct.unpack_from(order + "7d", data, 4 + off)
-    if not _finite(x, y, qx, qy, qz, qw):
-        return None
-    return stamp, (x, y, quaternion_to_yaw(qx, qy, qz, qw))
-
-
-def _string(data: bytes, order: str, off: int) -> tuple[str, int]:
-    """A CDR string at ``off`` (from the end of the encapsulation): ``(text, offset after)``."""
-    off = _align(off, 4)
-    (n,) = struct.unpack_from(order + "I", data, 4 + off)
-    if n > len(data):
-        raise struct.error("string longer than the message")
-    text = bytes(data[4 + off + 4:4 + off + 4 + max(n - 1, 0)]).decode("utf-8", "replace")
-    return text, off + 4 + n
-
-
-def odometry_cdr(data: bytes):
-    """What an agent reads of its own serialized nav_msgs/Odometry: ``(sec, nanosec,
-    frame_id, child_frame_id, (x, y, theta))``, the pose ``None`` when a pose field is not
-    finite; raises ``struct.error`` on bytes too short for the message (tested against
-    rclpy's serialisation)."""
-    order = "<" if data[1] & 1 else ">"
-    sec, nsec = struct.unpack_from(order + "iI", data, 4)
-    frame, off = _string(data, order, 8)
-    child, off = _string(data, order, off)
-    x, y, _, qx, qy, qz, qw = struct.unpack_from(order + "7d", data, 4 + _align(off, 8))
-    pose = (x, y, quaternion_to_yaw(qx, qy, qz, qw)) if _finite(x, y, qx, qy, qz, qw) else None
-    return sec, nsec, frame, child, pose
-
-
-def pose_stamped_cdr(data: bytes):
-    """``(stamp_ns, (x, y))`` of a serialized geometry_msgs/PoseStamped, or ``None``."""
-    got = pose_stamped_pose_cdr(data)
-    return None if got is None else (got[0], got[1][:2])
-
-
-def pose_stamped_pose_cdr(data: bytes):
-    """``(stamp_ns, (x, y, theta))`` of a serialized geometry_msgs/PoseStamped, or ``None``
-    when a pose field is not finite."""
-    order, stamp, off = _header(data)
-    x, y, _, qx, qy, qz, qw = struct.unpack_from(order + "7d", data, 4 + _align(off, 8))
-    if not _finite(x, y, qx, qy, qz, qw):
-        return None
-    return stamp, (x, y, quaternion_to_yaw(qx, qy, qz, qw))
-
-
-def twist_stamped_cdr(data: bytes):
-    """``(stamp_ns, (vx, vy))`` of a serialized geometry_msgs/TwistStamped (its linear part),
-    or ``None``."""
-    order, stamp, off = _header(data)
-    vx, vy = struct.unpack_from(order + "2d", data, 4 + _align(off, 8))
-    if not _finite(vx, vy):
-        return None
-    return stamp, (vx, vy)
 
 #: Source names of a live target's pose and velocity in :attr:`PoseFeed.latest`.
 TARGET = "@target"

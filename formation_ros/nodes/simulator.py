@@ -34,6 +34,7 @@ about (:class:`~formation_ros.nodes.graph.PublisherWatch`).  The run ends after 
 from __future__ import annotations
 
 import math
+import struct
 import time
 
 import numpy as np
@@ -49,10 +50,12 @@ from ..core.schema import (
     SIMULATOR_NODE_PARAMS, ScenarioError, cmd_timeout_of, motion_of, path_problem, substeps_of, target_topics,
 )
 from ..core.simulation import step_time
+from ..core.unicycle import yaw_to_quaternion
+from .cdr import odometry_bytes, twist_command_cdr
 from .graph import PublisherWatch
 from .interfaces import (
     CLOCK_QOS, CLOCK_TOPIC, LATCHED_QOS, READY_TOPIC, TARGET_QOS, cmd_topic, cmd_vel_class, odom_topic,
-    seconds_stamp, set_planar_pose, stamp_ns, topic_qos, twist_of,
+    seconds_stamp, stamp_ns, topic_qos,
 )
 from .params import load_parameters
 from .process import quiet_at_shutdown
@@ -107,15 +110,12 @@ class SimulatorNode(Node):
 
         odom_qos, cmd_qos = topic_qos(v, "odom", "pub"), topic_qos(v, "cmd_vel", "sub")
         self.odom_pubs = [self.create_publisher(Odometry, odom_topic(r), odom_qos) for r in self.names]
-        self._odom_msgs = []
-        for r in self.names:
-            msg = Odometry()
-            msg.header.frame_id = "odom"
-            msg.child_frame_id = f"{r}/base_link"
-            self._odom_msgs.append(msg)
+        self._children = [f"{r}/base_link" for r in self.names]  # odometry's child_frame_id
+        # commands read from their CDR bytes (raw): no message is built per command
+        self._stamped = v["cmd_vel_type"] == "twist_stamped"
         self.cmd_subs = [
             self.create_subscription(cmd_vel_class(v["cmd_vel_type"]), cmd_topic(r),
-                                     lambda m, i=i: self._on_cmd(i, twist_of(m)), cmd_qos)
+                                     lambda m, i=i: self._on_cmd(i, m), cmd_qos, raw=True)
             for i, r in enumerate(self.names)]
         self.publisher_watch = PublisherWatch(self, [t for r in self.names for t in (cmd_topic(r), odom_topic(r))])
         self.motion = motion_of(v)
@@ -160,18 +160,20 @@ class SimulatorNode(Node):
 
     # -- commands ----------------------------------------------------------------------
     @quiet_at_shutdown
-    def _on_cmd(self, i: int, msg) -> None:
-        """A command (a geometry_msgs/Twist, or the twist of a TwistStamped) for robot ``i``."""
-        lin, ang = msg.linear, msg.angular
-        v, w = lin.x, ang.z
-        if not (math.isfinite(v) and math.isfinite(w) and math.isfinite(lin.y) and math.isfinite(lin.z)
-                and math.isfinite(ang.x) and math.isfinite(ang.y)):
+    def _on_cmd(self, i: int, data: bytes) -> None:
+        """A command for robot ``i``: a serialized geometry_msgs/Twist, or TwistStamped."""
+        try:
+            cmd = twist_command_cdr(data, self._stamped)
+        except (struct.error, IndexError):  # bytes no typed publisher writes: dropped like a bad field
+            cmd = None
+        if cmd is None:
             self.dropped[i] += 1
             self._robot_log[i].warning("dropped a cmd_vel with a non-finite field (counting further drops)",
                                        once=True)
             return
         if self.done:
             return
+        v, w = cmd
         if self.fleet.command(i, v, w):
             self._robot_log[i].warning(
                 f"cmd_vel beyond the robot's limits (v = {v:.3g} m/s, w = {w:.3g} rad/s; limits "
@@ -236,14 +238,13 @@ class SimulatorNode(Node):
         if len(which) == self.n:
             self.fleet.log_odometry(stamp_ns(stamp))
         poses, cmds = self.fleet.poses.tolist(), self.fleet.cmd.tolist()
+        sec, nanosec = stamp.sec, stamp.nanosec
         for i in which:
             self.odom_sent[i] += 1
-            msg = self._odom_msgs[i]  # reused: publish() serialises at once
-            msg.header.stamp = stamp
-            set_planar_pose(msg.pose.pose, *poses[i])
-            twist = msg.twist.twist
-            twist.linear.x, twist.angular.z = cmds[i]
-            self.odom_pubs[i].publish(msg)
+            x, y, th = poses[i]
+            _, _, qz, qw = yaw_to_quaternion(th)
+            self.odom_pubs[i].publish(odometry_bytes(sec, nanosec, "odom", self._children[i], x, y, qz, qw,
+                                                     *cmds[i]))
 
     def trajectory(self) -> tuple[np.ndarray, np.ndarray]:
         """``times (T,)`` s and ``poses (T, n, 3)`` so far (lock-step times are ``k dt``)."""

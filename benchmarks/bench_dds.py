@@ -5,8 +5,8 @@ For each executor (``events`` = rclpy.experimental.EventsExecutor, ``single`` =
 SingleThreadedExecutor, both driven by ``spin_once`` loops):
 
 1. lock-step, 6 robots, one process: formation steps/s ÷ a raw ping-pong that sends
-   the same messages per step (/clock + 6 Odometry out, 6 Twist + 6 PoseStamped back,
-   no law, no integration), and the paper scenario's real-time factor; then the same
+   the same messages per step, as the formation does (/clock + 6 Odometry out, 6 Twist +
+   6 PoseStamped back, as CDR bytes; no law, no integration), and the paper scenario's real-time factor; then the same
    scenario with every term beyond the paper on (spacing, the safety filter with
    obstacle rows, a moving target: config/spacing.yaml plus a target velocity), whose
    agents also listen to each other's odometry and to the target's two topics;
@@ -47,6 +47,7 @@ from rclpy.context import Context  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 
+from formation_ros.nodes.cdr import odometry_bytes, odometry_cdr, pose_stamped_bytes, twist_bytes  # noqa: E402
 from formation_ros.nodes.interfaces import QOS  # noqa: E402
 from formation_ros.nodes.process import make_executor  # noqa: E402
 from formation_ros.runner import RunOptions, run_in_process, run_processes  # noqa: E402
@@ -70,25 +71,24 @@ def context() -> Context:
 # -- raw baselines -----------------------------------------------------------------------
 
 def raw_pingpong(n: int, steps: int, kind: str) -> float:
-    """Steps/s of a lock-step ping-pong with the formation's messages and no computation."""
+    """Steps/s of a lock-step ping-pong with the formation's messages and no computation,
+    sent and read as the formation does: odometry, commands and poses as CDR bytes
+    (formation_ros.nodes.cdr), raw subscriptions."""
     ctx = context()
     hub = Node("hub", context=ctx)
     clock_pub = hub.create_publisher(Clock, "/clock", QOS)
     odom_pubs = [hub.create_publisher(Odometry, f"/r{i}/odom", QOS) for i in range(n)]
     state = {"got": 0, "step": 0, "t0": None, "t1": None}
-    odoms = [Odometry() for _ in range(n)]
+    children = [f"r{i}/base_link" for i in range(n)]
 
     def send():
         c = Clock()
-        c.clock.sec = state["step"]
+        c.clock.sec = k = state["step"]
         clock_pub.publish(c)
         for i, p in enumerate(odom_pubs):
-            m = odoms[i]
-            m.header.stamp.sec = state["step"]
-            m.pose.pose.position.x = float(state["step"])
-            p.publish(m)
+            p.publish(odometry_bytes(k, 0, "odom", children[i], float(k), 0.0, 0.0, 1.0, 0.0, 0.0))
 
-    def on_cmd(_msg):
+    def on_cmd(_data):
         state["got"] += 1
         if state["got"] == n:
             state["got"] = 0
@@ -99,21 +99,19 @@ def raw_pingpong(n: int, steps: int, kind: str) -> float:
                 send()
 
     for i in range(n):
-        hub.create_subscription(Twist, f"/r{i}/cmd_vel", on_cmd, QOS)
+        hub.create_subscription(Twist, f"/r{i}/cmd_vel", on_cmd, QOS, raw=True)
     agents = []
     for i in range(n):
         a = Node("agent", namespace=f"/r{i}", context=ctx)
         cmd_pub = a.create_publisher(Twist, "cmd_vel", QOS)
         pose_pub = a.create_publisher(PoseStamped, "pose", QOS)
-        tw, ps = Twist(), PoseStamped()
 
-        def on_odom(m, cmd_pub=cmd_pub, pose_pub=pose_pub, tw=tw, ps=ps):
-            tw.linear.x = m.pose.pose.position.x
-            cmd_pub.publish(tw)
-            ps.header.stamp = m.header.stamp
-            pose_pub.publish(ps)
+        def on_odom(data, cmd_pub=cmd_pub, pose_pub=pose_pub):
+            sec, nsec, frame, _, (x, y, _) = odometry_cdr(data)
+            cmd_pub.publish(twist_bytes(x, 0.0))
+            pose_pub.publish(pose_stamped_bytes(sec, nsec, frame, x, y, 0.0, 1.0))
 
-        a.create_subscription(Odometry, "odom", on_odom, QOS)
+        a.create_subscription(Odometry, "odom", on_odom, QOS, raw=True)
         # the formation's agents run on /clock (use_sim_time): the same messages arrive here
         a.create_subscription(Clock, "/clock", lambda _m: None, QOS)
         agents.append(a)

@@ -313,7 +313,8 @@ def realtime_bag(tmp_path_factory, module_domain):
 def test_replay_republishes_in_order_with_the_recorded_timing(realtime_bag, ros_context, rate, tolerance):
     """Every message of the chosen topics arrives, in order, byte for byte; each arrives
     within ``tolerance`` s of its recorded time offset / rate, 95 % within 20 ms, half
-    within 5 ms."""
+    within 5 ms (offsets against the stream's median delivery latency: a constant latency
+    is not a timing error, and one message's latency must not shift all the others)."""
     from geometry_msgs.msg import Twist
     from nav_msgs.msg import Odometry
     from rclpy.node import Node
@@ -365,7 +366,8 @@ def test_replay_republishes_in_order_with_the_recorded_timing(realtime_bag, ros_
     for topic in topics:
         rx = np.array([t for tp, _, t in got if tp == topic])
         log = np.array([m.log_time for m in expected if m.topic == topic]) * 1e-9
-        err = np.abs((rx - rx[0]) - (log - log[0]) / rate)
+        lag = (rx - rx[0]) - (log - log[0]) / rate
+        err = np.abs(lag - np.median(lag))
         assert np.max(err) < tolerance, (topic, np.max(err))
         assert np.percentile(err, 95) < 0.02, (topic, np.percentile(err, 95))
         assert np.median(err) < 0.005, (topic, np.median(err))

@@ -4,10 +4,13 @@ object is built or converted on the loop's path.
 
 rclpy's ``Publisher.publish`` takes the serialized bytes as well as a message
 (``publish_raw``), and a subscription created with ``raw=True`` hands its callback the
-bytes.  Building, converting and serialising a nav_msgs/Odometry costs ~16 us per
-publish, the bytes ~2.5 us; reading its pose from the bytes 3 us against ~50 us for the
-message (``benchmarks/bench_dds.py``, measured on this machine).  Every writer and
-reader here is tested byte for byte against ``rclpy.serialization`` (test/test_cdr.py).
+bytes.  Building, converting and serialising a nav_msgs/Odometry cost ~16 us per publish
+on this machine, its bytes ~2.5 us; reading its pose from the bytes ~3 us against ~50 us
+for deserialising the message (README, "Benchmarks").  What rclpy decodes from every
+writer's bytes is the message meant (a Twist, which has no padding, is byte for byte
+rclpy's; the others differ only in their padding, which rclpy leaves uninitialised and
+these write as zeros), and every reader reads rclpy's bytes as the message holds them
+(test/test_cdr.py, test/test_neighbours.py).
 
 Offsets in CDR count from the end of the 4-byte encapsulation header; a string is its
 length (with the terminating NUL) as uint32, then its bytes and the NUL; doubles are
@@ -51,7 +54,7 @@ def _string_fmt(n: int, off: int) -> tuple[str, int]:
     return f"{start - off}xI{n}s", start + 4 + n
 
 
-@lru_cache(maxsize=256)
+@lru_cache(maxsize=4096)  # one per frame name: a frame per robot, bounded
 def _stamped(frame: str, tail: str) -> tuple[struct.Struct, bytes]:
     """Header (stamp, ``frame``), padding to 8, then ``tail``: the Struct and the frame's bytes."""
     f = _cdr_string(frame)
@@ -59,7 +62,7 @@ def _stamped(frame: str, tail: str) -> tuple[struct.Struct, bytes]:
     return struct.Struct(f"<4siI{s}{_align(off, 8) - off}x{tail}"), f
 
 
-@lru_cache(maxsize=256)
+@lru_cache(maxsize=4096)
 def _odometry(frame: str, child: str) -> tuple[struct.Struct, bytes, bytes]:
     f, c = _cdr_string(frame), _cdr_string(child)
     s1, off = _string_fmt(len(f), 8)

@@ -35,7 +35,7 @@ from builtin_interfaces.msg import Time as TimeMsg
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from ..core.stamps import seconds_ns, split_ns, stamp_ns
-from ..core.unicycle import planar_pose, yaw_to_quaternion
+from ..core.unicycle import planar_pose
 from .cdr import twist_bytes, twist_stamped_bytes
 
 __all__ = [
@@ -44,8 +44,8 @@ __all__ = [
     "odom_topic", "cmd_topic", "pose_topic", "trail_topic", "target_distance_topic", "clearance_topic",
     "CLOCK_TOPIC", "READY_TOPIC", "SCENE_TOPIC", "MARKERS_TOPIC", "DIAGNOSTICS_TOPIC", "ROSOUT_TOPIC",
     "PARAMETER_EVENTS_TOPIC", "LATCHED_TOPICS",
-    "stamp_ns", "ns_stamp", "seconds_stamp", "odom_pose", "set_planar_pose", "formation_topics",
-    "message_class", "twist_of", "view_topics", "quiet_events",
+    "stamp_ns", "ns_stamp", "seconds_stamp", "odom_pose", "formation_topics",
+    "message_class", "view_topics", "quiet_events",
 ]
 
 def topic_qos(values, topic: str, role: str) -> QoSProfile:
@@ -89,11 +89,6 @@ class CmdVel:
             self.pub.publish(twist_stamped_bytes(sec, nanosec, self.frame_id, v, w))
         else:
             self.pub.publish(twist_bytes(v, w))
-
-
-def twist_of(msg):
-    """The Twist of a Twist or TwistStamped message."""
-    return msg.twist if hasattr(msg, "header") else msg
 
 
 #: A live target's pose and velocity (simulator or tracker -> agents).
@@ -178,13 +173,6 @@ def seconds_stamp(t: float) -> TimeMsg:
 def odom_pose(msg) -> tuple[float, float, float] | None:
     """``(x, y, theta)`` of a nav_msgs/Odometry, or ``None`` when a field is not finite."""
     return planar_pose(msg.pose.pose)
-
-
-def set_planar_pose(pose, x: float, y: float, theta: float) -> None:
-    """Write a planar pose into a geometry_msgs/Pose (a rotation about z)."""
-    pose.position.x, pose.position.y = x, y
-    o = pose.orientation
-    _, _, o.z, o.w = yaw_to_quaternion(theta)
 
 
 def view_topics(robots, visualize: bool = True, diagnostics: bool = True, obstacles: bool = True) -> dict[str, str]:

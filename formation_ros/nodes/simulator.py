@@ -164,12 +164,12 @@ class SimulatorNode(Node):
         """A command for robot ``i``: a serialized geometry_msgs/Twist, or TwistStamped."""
         try:
             cmd = twist_command_cdr(data, self._stamped)
+            why = "a non-finite field"
         except (struct.error, IndexError):  # bytes no typed publisher writes: dropped like a bad field
-            cmd = None
+            cmd, why = None, "bytes too short for its type"
         if cmd is None:
             self.dropped[i] += 1
-            self._robot_log[i].warning("dropped a cmd_vel with a non-finite field (counting further drops)",
-                                       once=True)
+            self._robot_log[i].warning(f"dropped a cmd_vel with {why} (counting further drops)", once=True)
             return
         if self.done:
             return

@@ -5,8 +5,9 @@ For each executor (``events`` = rclpy.experimental.EventsExecutor, ``single`` =
 SingleThreadedExecutor, both driven by ``spin_once`` loops):
 
 1. lock-step, 6 robots, one process: formation steps/s ÷ a raw ping-pong that sends
-   the same messages per step, as the formation does (/clock + 6 Odometry out, 6 Twist +
-   6 PoseStamped back, as CDR bytes; no law, no integration), and the paper scenario's real-time factor; then the same
+   the same messages per step (/clock + 6 Odometry out, 6 Twist + 6 PoseStamped back,
+   no law, no integration) as message objects, and ÷ the same ping-pong sending them as
+   CDR bytes as the formation does, and the paper scenario's real-time factor; then the same
    scenario with every term beyond the paper on (spacing, the safety filter with
    obstacle rows, a moving target: config/spacing.yaml plus a target velocity), whose
    agents also listen to each other's odometry and to the target's two topics;
@@ -70,25 +71,33 @@ def context() -> Context:
 
 # -- raw baselines -----------------------------------------------------------------------
 
-def raw_pingpong(n: int, steps: int, kind: str) -> float:
-    """Steps/s of a lock-step ping-pong with the formation's messages and no computation,
-    sent and read as the formation does: odometry, commands and poses as CDR bytes
-    (formation_ros.nodes.cdr), raw subscriptions."""
+def raw_pingpong(n: int, steps: int, kind: str, as_bytes: bool = False) -> float:
+    """Steps/s of a lock-step ping-pong with the formation's messages and no computation:
+    message objects, as plain rclpy code sends them (the baseline of the 0.7 goal), or
+    ``as_bytes``: sent and read as the formation does, odometry, commands and poses as CDR
+    bytes (formation_ros.nodes.cdr) and raw subscriptions (the floor of that technique)."""
     ctx = context()
     hub = Node("hub", context=ctx)
     clock_pub = hub.create_publisher(Clock, "/clock", QOS)
     odom_pubs = [hub.create_publisher(Odometry, f"/r{i}/odom", QOS) for i in range(n)]
     state = {"got": 0, "step": 0, "t0": None, "t1": None}
     children = [f"r{i}/base_link" for i in range(n)]
+    odoms = [Odometry() for _ in range(n)]
 
     def send():
         c = Clock()
         c.clock.sec = k = state["step"]
         clock_pub.publish(c)
         for i, p in enumerate(odom_pubs):
-            p.publish(odometry_bytes(k, 0, "odom", children[i], float(k), 0.0, 0.0, 1.0, 0.0, 0.0))
+            if as_bytes:
+                p.publish(odometry_bytes(k, 0, "odom", children[i], float(k), 0.0, 0.0, 1.0, 0.0, 0.0))
+            else:
+                m = odoms[i]
+                m.header.stamp.sec = k
+                m.pose.pose.position.x = float(k)
+                p.publish(m)
 
-    def on_cmd(_data):
+    def on_cmd(_msg):
         state["got"] += 1
         if state["got"] == n:
             state["got"] = 0
@@ -99,19 +108,26 @@ def raw_pingpong(n: int, steps: int, kind: str) -> float:
                 send()
 
     for i in range(n):
-        hub.create_subscription(Twist, f"/r{i}/cmd_vel", on_cmd, QOS, raw=True)
+        hub.create_subscription(Twist, f"/r{i}/cmd_vel", on_cmd, QOS, raw=as_bytes)
     agents = []
     for i in range(n):
         a = Node("agent", namespace=f"/r{i}", context=ctx)
         cmd_pub = a.create_publisher(Twist, "cmd_vel", QOS)
         pose_pub = a.create_publisher(PoseStamped, "pose", QOS)
+        tw, ps = Twist(), PoseStamped()
 
-        def on_odom(data, cmd_pub=cmd_pub, pose_pub=pose_pub):
-            sec, nsec, frame, _, (x, y, _) = odometry_cdr(data)
-            cmd_pub.publish(twist_bytes(x, 0.0))
-            pose_pub.publish(pose_stamped_bytes(sec, nsec, frame, x, y, 0.0, 1.0))
+        def on_odom(m, cmd_pub=cmd_pub, pose_pub=pose_pub, tw=tw, ps=ps):
+            if as_bytes:
+                sec, nsec, frame, _, (x, y, _) = odometry_cdr(m)
+                cmd_pub.publish(twist_bytes(x, 0.0))
+                pose_pub.publish(pose_stamped_bytes(sec, nsec, frame, x, y, 0.0, 1.0))
+            else:
+                tw.linear.x = m.pose.pose.position.x
+                cmd_pub.publish(tw)
+                ps.header.stamp = m.header.stamp
+                pose_pub.publish(ps)
 
-        a.create_subscription(Odometry, "odom", on_odom, QOS, raw=True)
+        a.create_subscription(Odometry, "odom", on_odom, QOS, raw=as_bytes)
         # the formation's agents run on /clock (use_sim_time): the same messages arrive here
         a.create_subscription(Clock, "/clock", lambda _m: None, QOS)
         agents.append(a)
@@ -426,9 +442,10 @@ def main() -> None:
 
 
 def lockstep_figures(kind: str, args) -> None:
-    raws, ours, rtfs, all_steps, all_rtfs = [], [], [], [], []
+    raws, floors, ours, rtfs, all_steps, all_rtfs = [], [], [], [], [], []
     for _ in range(args.rounds):  # interleaved, best of each: the machine is noisy
         raws.append(raw_pingpong(6, args.steps, kind))
+        floors.append(raw_pingpong(6, args.steps, kind, as_bytes=True))
         o, rtf = formation_lockstep(kind, args.steps, view=False)
         ours.append(o)
         rtfs.append(rtf)
@@ -440,6 +457,9 @@ def lockstep_figures(kind: str, args) -> None:
           f"(best of {args.rounds}), ratio {max(ours) / max(raws):.2f} (goal >= 0.7; per-round "
           f"{', '.join(f'{p:.2f}' for p in pairs)}); paper scenario real-time factor {max(rtfs):.1f}x "
           f"(goal >= 10)")
+    print(f"  the same ping-pong with the messages as CDR bytes, as the formation sends them: "
+          f"{max(floors):7.1f} steps/s, ratio {max(ours) / max(floors):.2f} (what the law, the integration "
+          f"and the nodes' bookkeeping cost beside the messages)")
     per_round = ", ".join(f"{a / o:.2f}" for a, o in zip(all_steps, ours))
     print(f"lock-step, paper scenario with every term on: {max(all_steps):7.1f} steps/s (best of {args.rounds}; "
           f"{max(all_steps) / max(ours):.2f} of the paper's law's, per round {per_round}), real-time factor "

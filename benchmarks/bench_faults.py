@@ -204,7 +204,7 @@ def case_agent_dead(args) -> tuple[str, str, bool]:
 
 def case_recorder_dead(args) -> tuple[str, str, bool]:
     """SIGKILL the recorder during run --processes --bag."""
-    from formation_ros.recording.bag import read_bag
+    from formation_ros.recording.bag import BagError, read_bag
 
     dom = next_domain()
     tmp = Path(tempfile.mkdtemp(prefix="bench_faults_"))
@@ -215,7 +215,14 @@ def case_recorder_dead(args) -> tuple[str, str, bool]:
     while rec is None and time.monotonic() < deadline:
         rec = process_with(proc.pid, executable("recorder")[-1])
         time.sleep(0.1)
-    time.sleep(5.0)  # record a few seconds first
+    # kill it during the run, not while the nodes start: once odometry is in a flushed chunk
+    while time.monotonic() < deadline + 60:
+        try:
+            if bag.is_file() and any(m.topic == "/robot_0/odom" for m in read_bag(bag).messages):
+                break
+        except BagError:  # its first bytes are being written: read it again
+            pass
+        time.sleep(0.2)
     os.kill(rec, signal.SIGKILL)
     out, err = proc.communicate(timeout=120)
     n = len(read_bag(bag).messages)

@@ -94,6 +94,29 @@ def parse_with_step_timeout(sc, step_timeout):
     return parse_scenario(doc, path=sc.path)
 
 
+def _kill_once_robot_2_moves(ros, paper_path, domain_id, args, victim, what, before_kill=None):
+    """``run paper --processes --mode realtime --json -q`` plus ``args``; SIGKILL the node
+    process whose command line holds ``victim`` once robot_2 has moved 0.3 m (the start
+    is over) and ``before_kill()``, when given, returned true; ``(returncode, out, err)``."""
+    xs = []
+    ros.probe().create_subscription(Odometry, "/robot_2/odom", lambda m: xs.append(m.pose.pose.position.x), QOS)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+    proc = subprocess.Popen([sys.executable, "-m", "formation_ros.cli", "run", str(paper_path), "--processes",
+                             "--mode", "realtime", "--json", "-q", *args],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        pid = poll(lambda: process_with(proc.pid, victim), timeout=60, what=what)
+        wait_for(ros.executor, lambda: xs and xs[-1] < 2.7, timeout=60, what="robot_2 to move 0.3 m")
+        if before_kill is not None:
+            poll(before_kill, timeout=60, what="the moment to kill " + what)
+        os.kill(pid, signal.SIGKILL)
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    return proc.returncode, out, err
+
+
 @pytest.mark.processes
 @pytest.mark.realtime
 def test_runner_survives_a_dead_agent_and_scores_every_robot(paper_path, ros, domain_id, shm_clean):
@@ -102,21 +125,9 @@ def test_runner_survives_a_dead_agent_and_scores_every_robot(paper_path, ros, do
     five still converge, robot_2 stops where it was (cmd_timeout)."""
     import json
 
-    xs = []
-    ros.probe().create_subscription(Odometry, "/robot_2/odom", lambda m: xs.append(m.pose.pose.position.x), QOS)
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
-    proc = subprocess.Popen([sys.executable, "-m", "formation_ros.cli", "run", str(paper_path), "--processes",
-                             "--mode", "realtime", "--duration", "15", "--json", "-q"],
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        victim = poll(lambda: process_with(proc.pid, "__ns:=/robot_2"), timeout=60, what="robot_2's agent")
-        wait_for(ros.executor, lambda: xs and xs[-1] < 2.7, timeout=60, what="robot_2 to move 0.3 m")
-        os.kill(victim, signal.SIGKILL)
-        out, err = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 3, err
+    code, out, err = _kill_once_robot_2_moves(ros, paper_path, domain_id, ["--duration", "15"], "__ns:=/robot_2",
+                                              "robot_2's agent")
+    assert code == 3, err
     assert "the agent process of robot_2 exited during the run" in err and "Traceback" not in err
     rep = json.loads(out)
     assert [r["name"] for r in rep["robots"]] == [f"robot_{i}" for i in range(6)]
@@ -137,35 +148,26 @@ def test_runner_survives_a_dead_recorder_and_the_file_stays_readable(paper_path,
 
     from formation_ros.recording.bag import read_bag
 
-    xs = []
-    ros.probe().create_subscription(Odometry, "/robot_2/odom", lambda m: xs.append(m.pose.pose.position.x), QOS)
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
     bag = tmp_path / "k.mcap"
-    proc = subprocess.Popen([sys.executable, "-m", "formation_ros.cli", "run", str(paper_path), "--processes",
-                             "--mode", "realtime", "--duration", "10", "--json", "-q", "--bag", str(bag)],
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        victim = poll(lambda: process_with(proc.pid, executable("recorder")[-1]), timeout=60,
-                      what="the recorder process")
-        wait_for(ros.executor, lambda: xs and xs[-1] < 2.7, timeout=60, what="robot_2 to move 0.3 m")
+    before = []
 
-        def on_disk():  # robot_2's odometry in the chunks flushed so far
-            return [m for m in read_bag(bag).messages if m.topic == "/robot_2/odom"]
+    def on_disk():  # robot_2's odometry in the chunks flushed so far
+        return [m for m in read_bag(bag).messages if m.topic == "/robot_2/odom"]
 
-        before = poll(lambda: on_disk() or None, timeout=60, what="a flushed chunk with robot_2's odometry")
-        os.kill(victim, signal.SIGKILL)
-        out, err = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 3, err
+    def flushed():  # a chunk with robot_2's odometry is on disk: kill now
+        before[:] = on_disk()
+        return bool(before)
+
+    code, out, err = _kill_once_robot_2_moves(ros, paper_path, domain_id, ["--duration", "10", "--bag", str(bag)],
+                                              executable("recorder")[-1], "the recorder process", flushed)
+    assert code == 3, err
     warned = [x for x in err.splitlines() if "exited during the run" in x]
     assert warned == ["formation-ros: warning: the recorder process exited during the run (code -9); "
                       "the run goes on without it"], err
     assert "Traceback" not in err
     rep = json.loads(out)
     assert [r["name"] for r in rep["robots"]] == [f"robot_{i}" for i in range(6)]
-    assert len(on_disk()) >= len(before)  # nothing flushed before the kill is lost
+    assert before and len(on_disk()) >= len(before)  # nothing flushed before the kill is lost
 
 
 @pytest.mark.processes

@@ -69,7 +69,7 @@ from ..core.schema import AGENT_KEYS, AGENT_TOPIC_KEYS, ScenarioError, law_from_
 from ..core.unicycle import planar_pose, yaw_to_quaternion
 from .diagnostics import AgentDiagnostics
 from .graph import PublisherWatch
-from .interfaces import CmdVel, stamp_ns, topic_qos
+from .interfaces import CmdVel, clock_ns, stamp_ns, topic_qos
 from .cdr import odometry_cdr, pose_stamped_bytes
 from .neighbours import TARGET, TARGET_VELOCITY, PoseFeed
 from .params import LiveParameters, load_parameters
@@ -335,12 +335,6 @@ class AgentNode(Node):
             return
         self._take(pose, msg.header, None)
 
-    def _clock_ns(self) -> int:
-        """This node's clock now (ns): ``get_clock().now()`` without building a ``Time``."""
-        clock = self.get_clock()
-        with clock.handle:
-            return clock.handle.get_now().nanoseconds
-
     def _drop(self) -> None:
         self.dropped += 1
         self.get_logger().warning("dropped a pose message with a non-finite field (counting further drops)",
@@ -360,7 +354,7 @@ class AgentNode(Node):
                     "(out of order; counting further ones)", once=True)
                 return False
         if self.mode == "realtime":
-            self._rx_ns = rx = self._clock_ns()
+            self._rx_ns = rx = clock_ns(self.get_clock())
             age = (rx - stamp) * 1e-9
             if age > self.odom_timeout:
                 self.stale += 1
@@ -449,7 +443,7 @@ class AgentNode(Node):
                 self.get_logger().warning(
                     f"no {', '.join(self._source_name(s) for s in late)} for more than neighbour_timeout "
                     f"{self.book.timeout:g} s: dropped from the neighbour set until it arrives again")
-        now_ns = self._clock_ns()
+        now_ns = clock_ns(self.get_clock())
         silent = (now_ns - self.last_odom_rx) * 1e-9
         if silent > self.odom_timeout:
             if not self.stopped:
@@ -498,7 +492,7 @@ class AgentNode(Node):
             others = [(j, p[0], p[1]) for r, j in pairs if (p := pts.get(r)) is not None]
         else:  # real time: like its own, a pose stamped more than odom_timeout ago is not used
             if not self._now_ns:
-                self._now_ns = self.get_clock().now().nanoseconds
+                self._now_ns = clock_ns(self.get_clock())
             oldest = self._now_ns - int(self.odom_timeout * 1e9)
             others = [(j, p[0], p[1]) for r, j in pairs if (p := pts.get(r)) is not None and p[2] >= oldest]
             if len(others) < len(pairs):  # some missing or stale: count the stale ones

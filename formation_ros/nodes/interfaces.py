@@ -39,7 +39,7 @@ from ..core.unicycle import planar_pose
 from .cdr import twist_bytes, twist_stamped_bytes
 
 __all__ = [
-    "topic_qos", "cmd_vel_class", "cmd_vel_type_name", "CmdVel",
+    "topic_qos", "cmd_vel_class", "cmd_vel_type_name", "CmdVel", "clock_ns",
     "CLOCK_QOS", "LATCHED_QOS", "MARKER_QOS", "DIAGNOSTICS_QOS", "QOS", "TARGET_QOS",
     "odom_topic", "cmd_topic", "pose_topic", "trail_topic", "target_distance_topic", "clearance_topic",
     "CLOCK_TOPIC", "READY_TOPIC", "SCENE_TOPIC", "MARKERS_TOPIC", "DIAGNOSTICS_TOPIC", "ROSOUT_TOPIC",
@@ -70,6 +70,13 @@ def cmd_vel_type_name(kind: str) -> str:
     return "geometry_msgs/msg/TwistStamped" if kind == "twist_stamped" else "geometry_msgs/msg/Twist"
 
 
+def clock_ns(clock) -> int:
+    """``clock``'s time now (ns): ``clock.now().nanoseconds`` without building a ``Time``
+    (the control loop reads it per pose and per command)."""
+    with clock.handle:
+        return clock.handle.get_now().nanoseconds
+
+
 class CmdVel:
     """One robot's ``cmd_vel`` publisher, Twist or TwistStamped (stamped with ``clock``'s
     time and ``frame_id``: diff_drive_controller drops commands older than its timeout).
@@ -84,8 +91,7 @@ class CmdVel:
     def publish(self, v: float, w: float) -> None:
         """Publish ``(v, w)`` (m/s, rad/s): ``linear.x`` and ``angular.z``."""
         if self.stamped:
-            with self.clock.handle:
-                sec, nanosec = split_ns(self.clock.handle.get_now().nanoseconds)
+            sec, nanosec = split_ns(clock_ns(self.clock))
             self.pub.publish(twist_stamped_bytes(sec, nanosec, self.frame_id, v, w))
         else:
             self.pub.publish(twist_bytes(v, w))

@@ -308,6 +308,25 @@ def realtime_bag(tmp_path_factory, module_domain):
     return bag
 
 
+def test_replay_faster_than_recorded_queues_the_same_span_of_the_bag(recorded, ros_context):
+    """At rate 25 a keep-last publisher holds 25 times the offered depth (the queue spans
+    as much of the bag as at rate 1); at rate 1 and below, the offered depth."""
+    import yaml
+    from rclpy.node import Node
+
+    from formation_ros.nodes.replay import Replayer
+
+    bag = read_bag(recorded[0])
+    offered = yaml.safe_load(bag.qos["/robot_0/odom"])[0]["depth"]
+    node = Node("replay_depth", context=ros_context)
+    try:
+        for rate, depth in ((0.5, max(10, offered)), (1.0, max(10, offered)), (25.0, 25 * max(10, offered))):
+            r = Replayer(node, bag, rate=rate, topics=["/robot_0/odom"])
+            assert r.publishers["/robot_0/odom"].qos_profile.depth == depth, rate
+    finally:
+        node.destroy_node()
+
+
 @pytest.mark.parametrize("rate,tolerance", [(1.0, 0.1), (10.0, 0.1)])
 @pytest.mark.realtime
 def test_replay_republishes_in_order_with_the_recorded_timing(realtime_bag, ros_context, rate, tolerance):

@@ -11,6 +11,7 @@ topic filter, and ``/clock`` published from the bag's time (``clock``, at
 """
 from __future__ import annotations
 
+import math
 import sys
 import time
 from typing import Callable
@@ -62,7 +63,9 @@ def offered_qos(yaml_text: str) -> QoSProfile:
 
 
 class Replayer:
-    """Publishes a bag's messages from ``node``; :meth:`play` does one pass."""
+    """Publishes a bag's messages from ``node``; :meth:`play` does one pass.  Above rate 1
+    a keep-last publisher's depth is the offered one times ``rate`` (the same span of the
+    bag in the queue)."""
 
     def __init__(self, node: Node, bag: BagContents, rate: float = 1.0, topics=None,
                  clock: bool = False, clock_rate: float = 100.0):
@@ -84,7 +87,12 @@ class Replayer:
             except (ValueError, ImportError, AttributeError):
                 raise BagError(f"{topic}: {bag.channels[topic]!r} is not a ROS message type name installed here "
                                "(expected pkg/msg/Type)") from None
-            self.publishers[topic] = node.create_publisher(cls, topic, offered_qos(bag.qos.get(topic, "")))
+            qos = offered_qos(bag.qos.get(topic, ""))
+            if rate > 1.0 and qos.history != HistoryPolicy.KEEP_ALL:
+                # faster than recorded: a queue holding as many seconds of the bag as the recorded
+                # one did (keep-last replaces samples a subscriber has not taken yet)
+                qos.depth = math.ceil(qos.depth * rate)
+            self.publishers[topic] = node.create_publisher(cls, topic, qos)
         self.clock_pub = None
         if clock:
             from rosgraph_msgs.msg import Clock

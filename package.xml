@@ -33,6 +33,8 @@
   <exec_depend>python3-pil</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <!-- property-based fuzzing of scenarios, messages and recordings -->
+  <test_depend>python3-hypothesis</test_depend>
   <test_depend>domain_coordinator</test_depend>
   <!-- pip: rosbags, an independent reader of the recordings -->
   <test_depend>python3-rosbags-pip</test_depend>

@@ -31,9 +31,9 @@ setup(
     extras_require={
         "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-common-interfaces"],
         "plot": ["matplotlib"],
-        # independent MCAP readers check the recordings (rosbags); colcon: the test that builds the package as a ROS 2 workspace would (`colcon build
+        # independent MCAP readers check the recordings (rosbags); property-based fuzzing (hypothesis); colcon: the test that builds the package as a ROS 2 workspace would (`colcon build
         # --packages-select` needs colcon-package-selection, `install/setup.bash` colcon-bash)
-        "test": ["pytest", "rosbags", "ros-jazzy-domain-coordinator", "colcon-core", "colcon-python-setup-py",
+        "test": ["pytest", "hypothesis", "rosbags", "ros-jazzy-domain-coordinator", "colcon-core", "colcon-python-setup-py",
                  "colcon-ros", "colcon-package-selection", "colcon-bash", "colcon-library-path"],
     },
     zip_safe=True,

@@ -12,6 +12,17 @@ import sys
 from pathlib import Path
 
 import pytest
+from hypothesis import HealthCheck, settings
+
+# Property-based tests (Hypothesis) are bounded so the suite stays within its time: a
+# fixed number of examples, a per-example deadline, no database written into the
+# checkout.  FORMATION_ROS_FUZZ=thorough runs ten times as many examples.
+settings.register_profile("suite", max_examples=60, deadline=2000, database=None, derandomize=False,
+                          suppress_health_check=[HealthCheck.too_slow])
+settings.register_profile("thorough", max_examples=600, deadline=None, database=None,
+                          suppress_health_check=[HealthCheck.too_slow])
+settings.load_profile(os.environ.get("FORMATION_ROS_FUZZ", "suite") if os.environ.get("FORMATION_ROS_FUZZ")
+                      in ("suite", "thorough") else "suite")
 
 ROOT = Path(__file__).resolve().parents[1]
 for p in (ROOT, ROOT / "test"):

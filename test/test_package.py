@@ -18,7 +18,7 @@ KEYS = {
     "nav_msgs": "nav_msgs", "rcl_interfaces": "rcl_interfaces", "rosgraph_msgs": "rosgraph_msgs",
     "std_msgs": "std_msgs", "launch": "launch", "launch_ros": "launch_ros", "numpy": "python3-numpy",
     "yaml": "python3-yaml", "mcap": "mcap-ros2-support", "mcap_ros2": "mcap-ros2-support",
-    "matplotlib": "python3-matplotlib", "pytest": "python3-pytest", "domain_coordinator": "domain_coordinator",
+    "matplotlib": "python3-matplotlib", "pytest": "python3-pytest", "hypothesis": "python3-hypothesis", "domain_coordinator": "domain_coordinator",
     "rosbags": "python3-rosbags-pip", "ament_index_python": "ament_index_python",
     # issue #9 (not looked up in ros/rosdistro from here: common_interfaces' packages, and
     # rosdep's key for Pillow)

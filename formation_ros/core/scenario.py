@@ -20,6 +20,8 @@ rest from them.
 """
 from __future__ import annotations
 
+import os
+import stat
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
@@ -33,7 +35,7 @@ from .schema import (
     rule_robot_names,
 )
 
-__all__ = ["Robot", "Scenario", "load_scenario", "parse_scenario", "yaml_load", "SHARED", "SIMULATOR", "RECORDER"]
+__all__ = ["Robot", "Scenario", "load_scenario", "parse_scenario", "read_text", "yaml_load", "MAX_BYTES", "MAX_DEPTH", "SHARED", "SIMULATOR", "RECORDER"]
 
 SHARED = "/**"
 SIMULATOR = "simulator"
@@ -168,26 +170,99 @@ _FLOAT_RE = (r"^(?:[-+]?(?:[0-9]+\.[0-9]*|\.[0-9]+|[0-9]+)[eE][-+]?[0-9]+"
              r"|[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$")
 _LOADER = None
 
+#: What reading a scenario may take: the size of the file (bytes; a 40 000-robot file is
+#: about 4 MB) and the nesting depth of its YAML (a scenario nests 4 deep).
+MAX_BYTES = 4 << 20
+MAX_DEPTH = 32
 
-def yaml_load(text: str, where: str = "(file)"):
-    """Parse a parameters file as ROS 2 reads it: PyYAML's safe loader, except that a
-    number ROS 2 reads as a double is a float here too (``1e9``, ``1.0e9``, ``inf``,
-    ``nan``: YAML 1.1, which PyYAML follows, makes them strings), so that a file means
-    the same to ``simulate`` as to the nodes."""
-    import re
 
-    import yaml  # PyYAML comes with rclpy; imported here so the law needs only numpy
-
+def _loader():
+    """PyYAML's safe loader (libyaml's parser when PyYAML has it: ten times faster),
+    reading numbers as ROS 2 does."""
     global _LOADER
     if _LOADER is None:
-        class Loader(yaml.SafeLoader):
+        import re
+
+        import yaml  # PyYAML comes with rclpy; imported here so the law needs only numpy
+
+        class Loader(getattr(yaml, "CSafeLoader", yaml.SafeLoader)):
             pass
 
         Loader.add_implicit_resolver("tag:yaml.org,2002:float", re.compile(_FLOAT_RE),
                                      list("-+0123456789.iInN"))
         _LOADER = Loader
+    return _LOADER
+
+
+def _field(path: tuple) -> str:
+    """A key of a parameters file named as the validator names it: ``k_a`` in the shared
+    section, ``simulator.step_timeout``, else the dotted path."""
+    if len(path) > 2 and path[1] == "ros__parameters" and path[0] in (SHARED, SIMULATOR, RECORDER):
+        path = path[2:] if path[0] == SHARED else path[:1] + path[2:]
+    return ".".join(path)
+
+
+def _check_structure(text: str, where: str) -> None:
+    """Refuse, from the parser's events and before anything is built, what a ROS 2
+    parameters file cannot hold or what would make building it explode: aliases (rcl:
+    "Will not support aliasing"; an alias bomb of 2 KB expands to gigabytes), merge keys
+    (``<<``), keys that are lists or maps, nesting deeper than :data:`MAX_DEPTH`, and a
+    key given twice (PyYAML and rcl keep the last one silently; also a dotted name given
+    as well as nested, ``obstacles.x`` and ``obstacles: {x: ...}``), naming both lines."""
+    import yaml
+
+    seen: dict[tuple, int] = {}
+    stack: list[list] = []  # [kind, path, key or item count]
+    for event in yaml.parse(text, Loader=_loader()):
+        line = event.start_mark.line + 1
+        if isinstance(event, yaml.DocumentStartEvent):
+            seen.clear()
+        elif isinstance(event, yaml.AliasEvent):
+            raise ScenarioError(f"{where}:line {line}", f"an alias (*{event.anchor}): a ROS 2 parameters file "
+                                                        "has none (rcl refuses them too); write the values out")
+        elif isinstance(event, (yaml.MappingEndEvent, yaml.SequenceEndEvent)):
+            stack.pop()
+        elif isinstance(event, yaml.NodeEvent):
+            top = stack[-1] if stack else None
+            if top is not None and top[0] == "map" and top[2] is None:  # a key
+                if not isinstance(event, yaml.ScalarEvent):
+                    raise ScenarioError(f"{where}:line {line}", "a key must be a name, not a list or a map")
+                if event.value == "<<" and event.implicit[0]:
+                    raise ScenarioError(f"{where}:line {line}", "a merge key (<<): a ROS 2 parameters file "
+                                                                "has none; write the values out")
+                path = top[1] + tuple(event.value.split("."))
+                if path in seen:
+                    raise ScenarioError(_field(path), f"is given twice (lines {seen[path]} and {line}): "
+                                                      "ROS 2 would keep the last one silently; keep one")
+                seen[path] = line
+                top[2] = path
+                continue
+            if top is None:
+                path = ()
+            elif top[0] == "map":
+                path, top[2] = top[2], None
+            else:
+                path, top[2] = top[1] + (f"[{top[2]}]",), top[2] + 1
+            if isinstance(event, (yaml.MappingStartEvent, yaml.SequenceStartEvent)):
+                if len(stack) >= MAX_DEPTH:
+                    raise ScenarioError(f"{where}:line {line}", f"nested more than {MAX_DEPTH} deep "
+                                                                "(a scenario nests 4 deep)")
+                stack.append(["map", path, None] if isinstance(event, yaml.MappingStartEvent) else ["seq", path, 0])
+
+
+def yaml_load(text: str, where: str = "(file)"):
+    """Parse a parameters file as ROS 2 reads it: PyYAML's safe loader, except that a
+    number ROS 2 reads as a double is a float here too (``1e9``, ``1.0e9``, ``inf``,
+    ``nan``: YAML 1.1, which PyYAML follows, makes them strings), so that a file means
+    the same to ``simulate`` as to the nodes; bounded (:data:`MAX_BYTES`, and
+    :func:`_check_structure` before anything is built)."""
+    import yaml
+
+    if len(text) > MAX_BYTES:
+        raise ScenarioError(where, f"is {len(text)} characters, more than the {MAX_BYTES} a scenario may take")
     try:
-        return yaml.load(text, Loader=_LOADER)
+        _check_structure(text, where)
+        return yaml.load(text, Loader=_loader())
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
         at = f"line {mark.line + 1}" if mark is not None else "YAML"
@@ -195,13 +270,31 @@ def yaml_load(text: str, where: str = "(file)"):
         raise ScenarioError(f"{where}:{at}", f"not valid YAML ({problem})") from None
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario file.  Raises :class:`ScenarioError` on any problem."""
+def read_text(path: str | Path) -> str:
+    """The text of a scenario file, read only if it is a regular file of at most
+    :data:`MAX_BYTES` (a FIFO, ``/dev/zero`` or a huge file is refused without waiting)."""
     p = Path(path)
     try:
-        text = p.read_text()
+        fd = os.open(p, os.O_RDONLY | os.O_NONBLOCK)  # a FIFO opens at once, with or without a writer
     except OSError as err:
         raise ScenarioError(str(p), f"cannot read the file ({err.strerror or err})") from None
+    with os.fdopen(fd, "rb") as f:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            raise ScenarioError(str(p), "is not a regular file (a scenario is a YAML file)")
+        try:
+            data = f.read(MAX_BYTES + 1)
+        except OSError as err:
+            raise ScenarioError(str(p), f"cannot read the file ({err.strerror or err})") from None
+    if len(data) > MAX_BYTES:
+        raise ScenarioError(str(p), f"is more than the {MAX_BYTES} bytes a scenario may take")
+    try:
+        return data.decode("utf-8")
     except UnicodeDecodeError:
         raise ScenarioError(str(p), "not a text file (a ROS 2 parameters file is YAML in UTF-8)") from None
-    return parse_scenario(yaml_load(text, str(p)), text=text, path=str(p))
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file.  Raises :class:`ScenarioError` on any problem."""
+    text = read_text(path)
+    return parse_scenario(yaml_load(text, str(path)), text=text, path=str(path))

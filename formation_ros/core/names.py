@@ -11,14 +11,17 @@ with the rules of the C functions rclpy's validators call:
   absolute, at most :data:`TOPIC_MAX_LENGTH` characters);
 - :func:`namespace_problem`: ``rmw_validate_namespace`` (``/`` or a full topic name of at
   most :data:`NAMESPACE_MAX_LENGTH`);
-- :func:`node_name_problem`: ``rmw_validate_node_name``.
+- :func:`node_name_problem`: ``rmw_validate_node_name``;
+
+and :func:`expand_topic_name` expands a topic name for a node as ``rcl_expand_topic_name``
+does (``~``, ``{node}``, ``{ns}``, ``{namespace}``, a relative name into the namespace).
 
 test/test_fuzz_scenarios.py holds them to ``rclpy.validate_*`` over random names.
 """
 from __future__ import annotations
 
 __all__ = ["TOPIC_MAX_LENGTH", "NAMESPACE_MAX_LENGTH", "NODE_NAME_MAX_LENGTH", "topic_name_problem",
-           "full_topic_name_problem", "namespace_problem", "node_name_problem"]
+           "full_topic_name_problem", "namespace_problem", "node_name_problem", "expand_topic_name"]
 
 #: ``RMW_TOPIC_MAX_NAME_LENGTH``: 255 less the DDS prefix room.
 TOPIC_MAX_LENGTH = 255 - 8
@@ -124,3 +127,22 @@ def topic_name_problem(name: str) -> str | None:
         elif i == 1 and name[0] == "~":
             return "must not have a '~' that is not followed by '/'"
     return None
+
+
+def expand_topic_name(name: str, node: str, namespace: str) -> str:
+    """``name`` (valid by :func:`topic_name_problem`) as node ``node`` in ``namespace``
+    subscribes to it: ``~`` is the node's own name, ``{node}``, ``{ns}`` and
+    ``{namespace}`` are substituted, a relative name goes into the namespace.  Raises
+    ``ValueError`` for another substitution (rcl knows no other)."""
+    own = f"{namespace.rstrip('/')}/{node}"
+    if name.startswith("~"):
+        name = own + name[1:]
+    subs = {"node": node, "ns": namespace, "namespace": namespace}
+    while "{" in name:
+        start = name.index("{")
+        end = name.index("}", start)
+        key = name[start + 1:end]
+        if key not in subs:
+            raise ValueError(f"has an unknown substitution {{{key}}} (ROS knows {{node}}, {{ns}}, {{namespace}})")
+        name = name[:start] + subs[key] + name[end + 1:]
+    return name if name.startswith("/") else f"{namespace.rstrip('/')}/{name}"

@@ -32,10 +32,10 @@ from .law import LawParams
 from .schema import (
     RECORDER_KEYS, SHARED_KEYS, cmd_timeout_of, SIMULATOR_KEYS, SIMULATOR_NODE_KEYS, ScenarioError, apply_rules, flatten,
     law_from_valid, read_keys, pose_key_of, rule_obstacle_off_target_circle, rule_obstacles, rule_poses,
-    rule_robot_names,
+    rule_robot_names, rule_robot_topics,
 )
 
-__all__ = ["Robot", "Scenario", "load_scenario", "parse_scenario", "read_text", "yaml_load", "MAX_BYTES", "MAX_DEPTH", "SHARED", "SIMULATOR", "RECORDER"]
+__all__ = ["Robot", "Scenario", "load_scenario", "parse_scenario", "read_text", "yaml_load", "MAX_BYTES", "MAX_DEPTH", "MAX_ITEMS", "SHARED", "SIMULATOR", "RECORDER"]
 
 SHARED = "/**"
 SIMULATOR = "simulator"
@@ -155,7 +155,7 @@ def parse_scenario(doc: Any, text: str = "", path: str = "") -> Scenario:
                     extra=pose_key_of(shared["robots"]))
     recorder = read_keys(sections.get(RECORDER, {}), RECORDER_KEYS, RECORDER)
     apply_rules({**shared, **sim}, _simulator_field,
-                skip=(rule_obstacles, rule_obstacle_off_target_circle, rule_robot_names))
+                skip=(rule_obstacles, rule_obstacle_off_target_circle, rule_robot_names, rule_robot_topics))
     if not text:  # a scenario built in memory still travels inside recordings as YAML
         import yaml
 
@@ -174,6 +174,8 @@ _LOADER = None
 #: about 4 MB) and the nesting depth of its YAML (a scenario nests 4 deep).
 MAX_BYTES = 4 << 20
 MAX_DEPTH = 32
+#: Entries of one list or map (the robots, an obstacle list: see schema.MAX_OBSTACLES).
+MAX_ITEMS = 100_000
 
 
 def _loader():
@@ -206,13 +208,14 @@ def _check_structure(text: str, where: str) -> None:
     """Refuse, from the parser's events and before anything is built, what a ROS 2
     parameters file cannot hold or what would make building it explode: aliases (rcl:
     "Will not support aliasing"; an alias bomb of 2 KB expands to gigabytes), merge keys
-    (``<<``), keys that are lists or maps, nesting deeper than :data:`MAX_DEPTH`, and a
+    (``<<``), keys that are lists or maps, nesting deeper than :data:`MAX_DEPTH`, a list or
+    map of more than :data:`MAX_ITEMS` entries, and a
     key given twice (PyYAML and rcl keep the last one silently; also a dotted name given
     as well as nested, ``obstacles.x`` and ``obstacles: {x: ...}``), naming both lines."""
     import yaml
 
     seen: dict[tuple, int] = {}
-    stack: list[list] = []  # [kind, path, key or item count]
+    stack: list[list] = []  # ["map", path, key, entries] or ["seq", path, items]
     for event in yaml.parse(text, Loader=_loader()):
         line = event.start_mark.line + 1
         if isinstance(event, yaml.DocumentStartEvent):
@@ -236,6 +239,9 @@ def _check_structure(text: str, where: str) -> None:
                                                       "ROS 2 would keep the last one silently; keep one")
                 seen[path] = line
                 top[2] = path
+                top[3] += 1
+                if top[3] > MAX_ITEMS:
+                    raise ScenarioError(_field(top[1]), f"has more than the {MAX_ITEMS} entries a map may hold")
                 continue
             if top is None:
                 path = ()
@@ -243,11 +249,14 @@ def _check_structure(text: str, where: str) -> None:
                 path, top[2] = top[2], None
             else:
                 path, top[2] = top[1] + (f"[{top[2]}]",), top[2] + 1
+                if top[2] > MAX_ITEMS:
+                    raise ScenarioError(_field(top[1]), f"has more than the {MAX_ITEMS} entries a list may hold")
             if isinstance(event, (yaml.MappingStartEvent, yaml.SequenceStartEvent)):
                 if len(stack) >= MAX_DEPTH:
                     raise ScenarioError(f"{where}:line {line}", f"nested more than {MAX_DEPTH} deep "
                                                                 "(a scenario nests 4 deep)")
-                stack.append(["map", path, None] if isinstance(event, yaml.MappingStartEvent) else ["seq", path, 0])
+                stack.append(["map", path, None, 0] if isinstance(event, yaml.MappingStartEvent)
+                             else ["seq", path, 0])
 
 
 def yaml_load(text: str, where: str = "(file)"):

@@ -34,6 +34,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from .law import LawParams, SafetyParams, SpacingParams, TargetMotion, control_point
+from .names import expand_topic_name, full_topic_name_problem, namespace_problem, node_name_problem, topic_name_problem
 
 __all__ = [
     "cmd_timeout_of", "ScenarioError", "Key", "MODES", "INHERIT",
@@ -44,7 +45,18 @@ __all__ = [
     "flatten", "check_value", "path_problem", "read_keys", "apply_rules", "validate", "pose_key_of", "law_params_from", "substeps_of", "positive", "nonnegative",
 ]
 
-NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
+#: The relative topics each agent makes in its robot's namespace (nodes/interfaces.py;
+#: test_scenario checks the two agree): a robot's name must leave each a valid ROS name.
+ROBOT_TOPICS = ("odom", "cmd_vel", "pose", "trail", "target_distance", "obstacle_clearance")
+#: The agent node's name, in each robot's namespace.
+AGENT_NODE = "agent"
+#: Obstacles a scenario may hold: every path that touches them (the law each step, the
+#: views, the plot) stays fast below it.
+MAX_OBSTACLES = 1000
+#: Counts that must stay exact in a float (control steps, integration samples).
+MAX_COUNT = 2 ** 53
+#: A ROS 2 integer parameter is 64-bit.
+INT64 = (-2 ** 63, 2 ** 63 - 1)
 MODES = ("lockstep", "realtime")
 CMD_VEL_TYPES = ("twist", "twist_stamped")
 RELIABILITIES = ("auto", "reliable", "best_effort")
@@ -219,8 +231,9 @@ NODE_KEYS: dict[str, Key] = {
 }
 
 def _topic_name(x):
-    return None if re.fullmatch(r"[A-Za-z0-9_/{}~]+", x) and x.strip("/") else \
-        "must be a ROS topic name (letters, digits, _ and /; {robot} for the robot's name)"
+    """A topic name as ROS takes it (``{robot}`` standing for the robot's name)."""
+    problem = topic_name_problem(x.replace("{robot}", "robot"))
+    return None if problem is None else f"must be a ROS topic name ({{robot}} for the robot's name): it {problem}"
 
 
 def _topic_name_or_empty(x):
@@ -462,6 +475,8 @@ def check_value(name: str, key: Key, value: Any) -> Any:
     if kind == "int":
         if isinstance(value, bool) or not isinstance(value, int):
             raise ScenarioError(name, f"must be an integer (got {value!r})")
+        if not INT64[0] <= value <= INT64[1]:
+            raise ScenarioError(name, f"must fit in a 64-bit integer, as a ROS 2 parameter (got {_short(value)})")
         reason = key.refuse(value) if key.refuse else None
         if reason:
             raise ScenarioError(name, f"{reason} (got {value})")
@@ -488,6 +503,12 @@ def check_value(name: str, key: Key, value: Any) -> Any:
             raise ScenarioError(name, f"{reason} (got {value!r})")
         return value
     raise AssertionError(kind)  # pragma: no cover - table is static
+
+
+def _short(x) -> str:
+    """A number or name short enough for one line of an error."""
+    text = str(x)
+    return text if len(text) <= 40 else f"{text[:20]}...({len(text)} characters)"
 
 
 def path_problem(path: str) -> str | None:
@@ -554,33 +575,83 @@ def rule_obstacles(v, where) -> None:
     if not len(ox) == len(oy) == len(orad):
         raise ScenarioError(
             "obstacles", f"x, y and radius must have the same length (got {len(ox)}, {len(oy)}, {len(orad)})")
+    if len(ox) > MAX_OBSTACLES:
+        raise ScenarioError("obstacles", f"{len(ox)} obstacles is more than the {MAX_OBSTACLES} a scenario may hold")
+
+
+def _obstacles(v) -> tuple[np.ndarray, np.ndarray]:
+    """``(centres (m, 2), radii (m,))``."""
+    centres = np.array([v["obstacles.x"], v["obstacles.y"]], dtype=float).T.reshape(-1, 2)
+    return centres, np.array(v["obstacles.radius"], dtype=float)
+
+
+def _first(bad: np.ndarray) -> int | None:
+    """Index of the first true entry, or ``None``."""
+    hits = np.flatnonzero(bad)
+    return int(hits[0]) if hits.size else None
 
 
 def rule_obstacle_off_target_circle(v, where) -> None:
+    centres, radii = _obstacles(v)
     target, l = np.array(v["target"]), v["circle_radius"]
-    for j, (x, y, r) in enumerate(zip(v["obstacles.x"], v["obstacles.y"], v["obstacles.radius"])):
-        gap = float(np.hypot(x - target[0], y - target[1])) - r
-        if gap <= l:
-            raise ScenarioError(
-                f"obstacles[{j}]",
-                f"obstacle circle reaches the target circle (|O - C| - r = {gap:.6g} m <= circle_radius {l:g} m)")
+    gaps = np.hypot(*(centres - target).T) - radii
+    j = _first(gaps <= l)
+    if j is not None:
+        raise ScenarioError(
+            f"obstacles[{j}]",
+            f"obstacle circle reaches the target circle (|O - C| - r = {gaps[j]:.6g} m <= circle_radius {l:g} m)")
+
+
+def _name_problem(name: str) -> str | None:
+    """Why a robot's name cannot be a ROS namespace for its agent and topics, or ``None``."""
+    problem = node_name_problem(name)
+    if problem:
+        return problem
+    problem = namespace_problem(f"/{name}")
+    if problem:
+        return f"its namespace /{name[:20]}... {problem}"
+    for topic in ROBOT_TOPICS:
+        problem = full_topic_name_problem(f"/{name}/{topic}")
+        if problem:
+            return f"its topic /{name[:20]}.../{topic} {problem}"
+    return None
 
 
 def rule_robot_names(v, where) -> None:
-    names = v["robots"]
+    """Every robot's name is one ROS name token whose namespace and topics are valid ROS
+    names (rcl's rules and length limits), and no two robots share one."""
     seen: set[str] = set()
-    for name in names:
-        if not NAME_RE.match(name):
-            raise ScenarioError("robots", f"{name!r} is not a valid ROS name (letters, digits, _; starts with a letter)")
+    for name in v["robots"]:
+        problem = _name_problem(name)
+        if problem:
+            raise ScenarioError("robots", f"{_short(name)!r} is not a valid robot name (one ROS name: letters, "
+                                          f"digits, _; not starting with a digit): {problem}")
         if name in seen:
             raise ScenarioError("robots", f"two robots share the name {name!r}")
         seen.add(name)
 
 
+def rule_robot_topics(v, where) -> None:
+    """The topic keys, expanded in each robot's namespace as its agent subscribes to them
+    (``{robot}`` first), are valid full ROS topic names."""
+    for key in ("world_pose_topic", "target_pose_topic", "target_twist_topic"):
+        if not v[key]:
+            continue
+        for name in v["robots"]:
+            template = v[key].replace("{robot}", name) if key == "world_pose_topic" else v[key]
+            try:
+                full = expand_topic_name(template, AGENT_NODE, f"/{name}")
+            except ValueError as err:
+                raise ScenarioError(where(key), str(err)) from None
+            problem = full_topic_name_problem(full)
+            if problem:
+                raise ScenarioError(where(key), f"for robot {_short(name)}: {_short(full)} {problem}")
+
+
 def substeps_of(simulation_rate: float, control_rate: float, field: str = "simulation_rate") -> int:
     """Integration steps per control period; refused unless a whole number >= 1."""
     ratio = simulation_rate / control_rate
-    if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+    if not ratio <= MAX_COUNT or abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
         raise ScenarioError(
             field,
             f"must be an integer multiple of control_rate ({simulation_rate:g} / {control_rate:g} = {ratio:g})")
@@ -590,6 +661,9 @@ def substeps_of(simulation_rate: float, control_rate: float, field: str = "simul
 def rule_control_steps(v, where) -> None:
     """A run has at least one control step: ``duration >= 1 / control_rate``."""
     steps = v["duration"] * v["control_rate"]
+    if not steps <= MAX_COUNT:
+        raise ScenarioError("duration", f"is {steps:.3g} control steps ({v['duration']:g} s at {v['control_rate']:g} "
+                                        f"Hz), more than a run counts (2**53)")
     if steps < 1.0 - 1e-9:
         raise ScenarioError(
             "duration", f"must be at least one control period, 1/control_rate = {1.0 / v['control_rate']:.6g} s "
@@ -600,10 +674,36 @@ def rule_substeps(v, where) -> None:
     substeps_of(v["simulation_rate"], v["control_rate"], where("simulation_rate"))
 
 
+def rule_samples(v, where) -> None:
+    """The integration samples of a run can be counted: ``duration * simulation_rate <= 2**53``."""
+    samples = v["duration"] * v["simulation_rate"]
+    if not samples <= MAX_COUNT:
+        raise ScenarioError("duration", f"is {samples:.3g} integration samples ({v['duration']:g} s at "
+                                        f"{v['simulation_rate']:g} Hz), more than a run counts (2**53)")
+
+
 def rule_odom_rate(v, where) -> None:
     if v["odom_rate"] > v["simulation_rate"]:
         raise ScenarioError(where("odom_rate"), f"must be <= simulation_rate (odometry goes out on integration "
                                                 f"steps: {v['odom_rate']:g} > {v['simulation_rate']:g})")
+
+
+def _start_points(v) -> np.ndarray:
+    """``(n, 2)`` control points of the robots at their start poses."""
+    poses = np.array([v[f"initial_poses.{r}"] for r in v["robots"]], dtype=float).reshape(-1, 3)
+    return control_point(poses, v["control_point_offset"])
+
+
+def _inside(q0: np.ndarray, v, margin: float = 0.0):
+    """``(robot, obstacle, distance)`` of the first robot (in order) whose control point is
+    within an obstacle circle grown by ``margin``, or ``None``."""
+    centres, radii = _obstacles(v)
+    for i, q in enumerate(q0):
+        dist = np.hypot(*(q - centres).T)
+        j = _first(dist <= radii + margin)
+        if j is not None:
+            return i, j, float(dist[j])
+    return None
 
 
 def rule_poses(v, where) -> None:
@@ -611,15 +711,13 @@ def rule_poses(v, where) -> None:
     for name in names:
         if f"initial_poses.{name}" not in v:
             raise ScenarioError(where(f"initial_poses.{name}"), "is required for every robot")
-    poses = np.array([v[f"initial_poses.{r}"] for r in names], dtype=float).reshape(-1, 3)
-    q0 = control_point(poses, v["control_point_offset"])
-    for i, name in enumerate(names):
-        for j, (x, y, rad) in enumerate(zip(v["obstacles.x"], v["obstacles.y"], v["obstacles.radius"])):
-            dist = float(np.hypot(q0[i, 0] - x, q0[i, 1] - y))
-            if dist <= rad:
-                raise ScenarioError(
-                    where(f"initial_poses.{name}"),
-                    f"control point starts inside obstacle {j} ({dist:.6g} m from its centre, radius {rad:g} m)")
+    hit = _inside(_start_points(v), v)
+    if hit is not None:
+        i, j, dist = hit
+        raise ScenarioError(
+            where(f"initial_poses.{names[i]}"),
+            f"control point starts inside obstacle {j} ({dist:.6g} m from its centre, radius "
+            f"{v['obstacles.radius'][j]:g} m)")
 
 
 def rule_start_separation(v, where) -> None:
@@ -630,25 +728,21 @@ def rule_start_separation(v, where) -> None:
     names = v["robots"]
     if not all(f"initial_poses.{r}" in v for r in names):
         return  # rule_poses names the missing one
-    poses = np.array([v[f"initial_poses.{r}"] for r in names], dtype=float).reshape(-1, 3)
-    q0 = control_point(poses, v["control_point_offset"])
+    q0 = _start_points(v)
     D = v["safety.distance"]
-    for i in range(len(names)):
-        for j in range(i + 1, len(names)):
-            dist = float(np.hypot(*(q0[i] - q0[j])))
-            if dist < D:
-                raise ScenarioError(
-                    where(f"initial_poses.{names[j]}"),
-                    f"control point starts {dist:.6g} m from {names[i]}'s, closer than safety.distance {D:g} m")
+    for j in range(1, len(names)):  # the first j (in order) closer than D to an earlier robot
+        dist = np.hypot(*(q0[:j] - q0[j]).T)
+        i = _first(dist < D)
+        if i is not None:
+            raise ScenarioError(
+                where(f"initial_poses.{names[j]}"),
+                f"control point starts {dist[i]:.6g} m from {names[i]}'s, closer than safety.distance {D:g} m")
     if v["safety.obstacles"]:
         m = v["safety.obstacle_margin"]
-        for i, name in enumerate(names):
-            for j, (x, y, rad) in enumerate(zip(v["obstacles.x"], v["obstacles.y"], v["obstacles.radius"])):
-                dist = float(np.hypot(q0[i, 0] - x, q0[i, 1] - y))
-                if dist <= rad + m:
-                    raise ScenarioError(
-                        where(f"initial_poses.{name}"),
-                        f"control point starts within safety.obstacle_margin {m:g} m of obstacle {j}")
+        hit = _inside(q0, v, m)
+        if hit is not None:
+            raise ScenarioError(where(f"initial_poses.{names[hit[0]]}"),
+                                f"control point starts within safety.obstacle_margin {m:g} m of obstacle {hit[1]}")
 
 
 def rule_safety(v, where) -> None:
@@ -669,14 +763,15 @@ def rule_safety(v, where) -> None:
                 "safety.distance",
                 f"{n} robots cannot keep {D:g} m apart on the circle: needs D < 2 l sin(pi/N) = {room:.6g} m")
     if v["safety.obstacles"]:
-        target, m = v["target"], v["safety.obstacle_margin"]
-        for j, (x, y, r) in enumerate(zip(v["obstacles.x"], v["obstacles.y"], v["obstacles.radius"])):
-            gap = float(np.hypot(x - target[0], y - target[1])) - r - m
-            if gap <= l:
-                raise ScenarioError(
-                    "safety.obstacle_margin",
-                    f"obstacle {j} with the margin reaches the target circle (|O - C| - r - margin = {gap:.6g} m "
-                    f"<= circle_radius {l:g} m)")
+        centres, radii = _obstacles(v)
+        m = v["safety.obstacle_margin"]
+        gaps = np.hypot(*(centres - np.array(v["target"])).T) - radii - m
+        j = _first(gaps <= l)
+        if j is not None:
+            raise ScenarioError(
+                "safety.obstacle_margin",
+                f"obstacle {j} with the margin reaches the target circle (|O - C| - r - margin = {gaps[j]:.6g} m "
+                f"<= circle_radius {l:g} m)")
 
 
 def motion_of(v) -> TargetMotion:
@@ -720,21 +815,20 @@ def rule_target_path_clear(v, where) -> None:
     margin = v["safety.obstacle_margin"] if v["safety.enabled"] and v["safety.obstacles"] else 0.0
     tk, pk, vk = motion.segments(v["target"])
     ends = np.append(tk[1:], max(v["duration"], tk[-1]))
-    for j, (x, y, r) in enumerate(zip(v["obstacles.x"], v["obstacles.y"], v["obstacles.radius"])):
-        o = np.array([x, y])
-        for k in range(len(tk)):
-            span = max(0.0, min(ends[k], v["duration"]) - tk[k])
-            a, b = pk[k], pk[k] + span * vk[k]
-            ab = b - a
-            s = 0.0 if not ab.any() else float(np.clip(np.dot(o - a, ab) / np.dot(ab, ab), 0.0, 1.0))
-            gap = float(np.hypot(*(a + s * ab - o))) - r - margin
-            if gap <= l:
-                what = "obstacle circle" if not margin else "obstacle circle with safety.obstacle_margin"
-                raise ScenarioError(
-                    f"obstacles[{j}]",
-                    f"the moving target's circle reaches the {what} at t = "
-                    f"{tk[k] + s * span:.3g} s (|O - C| - r{' - margin' if margin else ''} = {gap:.6g} m "
-                    f"<= circle_radius {l:g} m)")
+    centres, radii = _obstacles(v)
+    for k in range(len(tk)):  # the closest point of each segment to every obstacle centre
+        span = max(0.0, min(ends[k], v["duration"]) - tk[k])
+        a, ab = pk[k], span * vk[k]
+        s = np.zeros(len(radii)) if not ab.any() else np.clip((centres - a) @ ab / np.dot(ab, ab), 0.0, 1.0)
+        gaps = np.hypot(*(a + s[:, None] * ab - centres).T) - radii - margin
+        j = _first(gaps <= l)
+        if j is not None:
+            what = "obstacle circle" if not margin else "obstacle circle with safety.obstacle_margin"
+            raise ScenarioError(
+                f"obstacles[{j}]",
+                f"the moving target's circle reaches the {what} at t = "
+                f"{tk[k] + s[j] * span:.3g} s (|O - C| - r{' - margin' if margin else ''} = {gaps[j]:.6g} m "
+                f"<= circle_radius {l:g} m)")
 
 
 _OBSTACLES = ("obstacles.x", "obstacles.y", "obstacles.radius")
@@ -745,8 +839,10 @@ RULES: tuple[tuple[tuple[str, ...], Callable], ...] = (
     (_OBSTACLES, rule_obstacles),
     (_OBSTACLES + ("target", "circle_radius"), rule_obstacle_off_target_circle),
     (("robots",), rule_robot_names),
+    (("robots", "world_pose_topic", "target_pose_topic", "target_twist_topic"), rule_robot_topics),
     (("duration", "control_rate"), rule_control_steps),
     (("simulation_rate", "control_rate"), rule_substeps),
+    (("duration", "simulation_rate"), rule_samples),
     (("odom_rate", "simulation_rate"), rule_odom_rate),
     # the start poses: where the simulated robots' table is (an agent knows robots, not poses)
     (_OBSTACLES + ("robots", "control_point_offset", "simulation_rate"), rule_poses),
@@ -787,10 +883,10 @@ def law_params_from(values: Mapping[str, Any]) -> LawParams:
 
 def law_from_valid(v: Mapping[str, Any]) -> LawParams:
     """:class:`LawParams` from values :func:`validate` has already checked."""
-    centers = np.array([v["obstacles.x"], v["obstacles.y"]], dtype=float).T.reshape(-1, 2)
+    centers, radii = _obstacles(v)
     return LawParams(
         target=np.array(v["target"]), circle_radius=v["circle_radius"], obstacle_centers=centers,
-        obstacle_radii=np.array(v["obstacles.radius"], dtype=float),
+        obstacle_radii=radii,
         k_a=v["k_a"], k_nu=v["k_nu"], control_point_offset=v["control_point_offset"],
         u_max=v["u_max"], v_max=v["v_max"], w_max=v["w_max"], distance_epsilon=v["distance_epsilon"],
         spacing=SpacingParams(k_s=v["k_s"]),

@@ -14,7 +14,6 @@ writes the GIF; an MP4 needs the ``ffmpeg`` program on ``PATH``.
 """
 from __future__ import annotations
 
-import os
 import shutil
 import subprocess
 from dataclasses import dataclass
@@ -26,9 +25,13 @@ import numpy as np
 from .core.law import LawParams, control_point
 from .core.visual import circle_points, robot_colour, side_line
 
-__all__ = ["AnimateError", "Animation", "animate_run", "frame_times"]
+__all__ = ["AnimateError", "Animation", "animate_run", "check_output", "frame_times", "MAX_FRAMES"]
 
 FORMATS = (".gif", ".mp4")
+#: Frames an animation may have (25 s of a run at 10 fps and speed 2 is 126).
+MAX_FRAMES = 20_000
+#: Bytes a GIF frame takes per pixel while the frames are collected (RGB and its palette).
+GIF_BYTES_PER_PIXEL = 4
 
 
 class AnimateError(ValueError):
@@ -62,11 +65,39 @@ def frame_times(times: np.ndarray, fps: float, speed: float) -> tuple[np.ndarray
         raise AnimateError(f"--speed: must be > 0 (got {speed})")
     t0, t1 = float(times[0]), float(times[-1])
     step = speed / fps
-    ft = t0 + step * np.arange(int(np.floor((t1 - t0) / step + 1e-9)) + 1)
+    count = np.floor((t1 - t0) / step + 1e-9) + 1
+    if not count <= MAX_FRAMES:
+        raise AnimateError(f"--fps, --speed: {(t1 - t0):.3g} s of the run at {fps:g} fps and speed {speed:g} is "
+                           f"{count:.3g} frames, more than the {MAX_FRAMES} an animation may have")
+    ft = t0 + step * np.arange(int(count))
     if ft[-1] < t1 - 1e-9:
         ft = np.append(ft, t1)
     idx = np.clip(np.searchsorted(times, ft + 1e-9, side="right") - 1, 0, len(times) - 1)
     return ft, idx
+
+
+#: Largest frame side, pixels.
+MAX_SIZE = 4096
+
+
+def check_output(out: Path) -> str | None:
+    """Refuse an output the animation cannot write (:class:`AnimateError`): an unknown
+    format, a directory that is not writable, ``.mp4`` without ffmpeg.  Returns the
+    ffmpeg program for ``.mp4``.  Checked before any work."""
+    from .core.schema import path_problem
+
+    if out.suffix.lower() not in FORMATS:
+        raise AnimateError(f"-o: {out}: the format is chosen by the extension: .gif or .mp4")
+    problem = path_problem(str(out))
+    if problem:
+        raise AnimateError(f"-o: {problem}")
+    if out.suffix.lower() != ".mp4":
+        return None
+    ffmpeg = shutil.which("ffmpeg")
+    if ffmpeg is None:
+        raise AnimateError("writing .mp4 needs the ffmpeg program, which is not on PATH "
+                           "(apt install ffmpeg); .gif needs nothing more")
+    return ffmpeg
 
 
 def _limits(q: np.ndarray, poses: np.ndarray, law: LawParams, margin: float = 0.08):
@@ -90,20 +121,10 @@ def animate_run(output, times, poses, names, law: LawParams, *, min_clearance: f
     Raises :class:`AnimateError` (one line) for an unknown format, a missing ffmpeg or a
     bad number, ``RuntimeError`` if matplotlib is missing."""
     out = Path(output)
-    if out.suffix.lower() not in FORMATS:
-        raise AnimateError(f"-o: {out}: the format is chosen by the extension: .gif or .mp4")
-    folder = out.parent if str(out.parent) else Path(".")
-    if not folder.is_dir() or not os.access(folder, os.W_OK):
-        raise AnimateError(f"-o: {out}: cannot write there ({folder} is not a writable directory)")
-    if not (isinstance(size, int) and size >= 64):
-        raise AnimateError(f"--size: must be an integer >= 64 (got {size})")
+    ffmpeg = check_output(out)
+    if not (isinstance(size, int) and 64 <= size <= MAX_SIZE):
+        raise AnimateError(f"--size: must be an integer from 64 to {MAX_SIZE} (got {size})")
     size += size % 2  # video encoders want even sizes
-    ffmpeg = None
-    if out.suffix.lower() == ".mp4":
-        ffmpeg = shutil.which("ffmpeg")
-        if ffmpeg is None:
-            raise AnimateError("writing .mp4 needs the ffmpeg program, which is not on PATH "
-                               "(apt install ffmpeg); .gif needs nothing more")
     times = np.asarray(times, dtype=float)
     poses = np.asarray(poses, dtype=float)
     n = len(names)
@@ -118,6 +139,11 @@ def animate_run(output, times, poses, names, law: LawParams, *, min_clearance: f
     from PIL import Image
 
     ft, idx = frame_times(times, fps, speed)
+    if ffmpeg is None:  # a GIF's frames are all held until it is written
+        from .core.memory import check_fits
+
+        check_fits(len(ft) * size * size * GIF_BYTES_PER_PIXEL, "--size",
+                   f"animate: {len(ft)} frames of {size}x{size}", remedy="lower --size or --fps, or raise --speed")
     q = control_point(poses, law.control_point_offset)
     colours = [robot_colour(r, i) for i, r in enumerate(names)]
     dpi = 100

@@ -15,8 +15,8 @@ import sys
 
 from . import __version__
 from .core.scenario import load_scenario
-from .core.schema import Key, ScenarioError, check_value, nonnegative, positive
-from .animate import AnimateError
+from .core.schema import CLOCK_RATE, REPLAY_RATE, Key, ScenarioError, check_value, nonnegative, positive
+from .animate import MAX_SIZE, AnimateError
 from .recording.bag import BagError
 
 __all__ = ["main", "Progress", "print_report", "OPTIONS", "EXIT_CODES"]
@@ -30,11 +30,18 @@ EXIT_CODES = {0: "done", 1: "a claim failed (--strict) or the run could not fini
 #: table for every command that takes it; errors name the option, never the scenario file.
 OPTIONS = {
     "duration": ("--duration", Key("float", None, positive, "s", "length of the run", "> 0")),
-    "rate": ("--rate", Key("float", None, positive, "", "playback speed", "> 0")),
-    "clock_rate": ("--clock-rate", Key("float", None, positive, "Hz", "/clock rate", "> 0")),
+    "rate": ("--rate", REPLAY_RATE),
+    "clock_rate": ("--clock-rate", CLOCK_RATE),
     "wait": ("--wait", Key("float", None, nonnegative, "s", "wait for subscribers", ">= 0")),
     "domain": ("--domain", Key("int", None, lambda d: None if 0 <= d <= 232 else
                                "must be a ROS domain id from 0 to 232", "", "ROS domain", "0 to 232")),
+    "seed": ("--seed", Key("int", None, nonnegative, "", "seed of the losses", ">= 0")),
+    "fps": ("--fps", Key("float", None, lambda x: positive(x) or (None if 0.01 <= x <= 100.0 else
+                         "must be from 0.01 to 100 (a GIF's frame time is in hundredths of a second)"),
+                         "1/s", "frames per second", "0.01 to 100")),
+    "speed": ("--speed", Key("float", None, positive, "", "seconds of the run per second", "> 0")),
+    "size": ("--size", Key("int", None, lambda x: None if 64 <= x <= MAX_SIZE else
+                           f"must be from 64 to {MAX_SIZE} pixels", "px", "frame side", f"64 to {MAX_SIZE}")),
 }
 
 
@@ -107,6 +114,7 @@ def _cmd_simulate(args) -> int:
     from .core.metrics import score_poses
     from .core.simulation import simulate
 
+    check_options(args)
     sc = load_scenario(args.scenario)
     _check_network_options(args)
     prog = Progress("simulate", enabled=not args.quiet)
@@ -164,6 +172,7 @@ def _check_network_options(args) -> None:
 def _cmd_margin(args) -> int:
     from .core.network import delay_margin
 
+    check_options(args)
     sc = load_scenario(args.scenario)
     args.latency = 0.0
     _check_network_options(args)
@@ -189,7 +198,8 @@ def _cmd_run(args) -> int:
     import os
 
     from .core.metrics import score_poses
-    from .runner import RunError, RunOptions, preflight, resolve_domain, run_in_process, run_processes
+    from .runner import RunError, RunOptions, check_static_peers, preflight, resolve_domain, run_in_process, \
+        run_processes
 
     check_options(args)
     sc = load_scenario(args.scenario)
@@ -204,6 +214,10 @@ def _cmd_run(args) -> int:
         raise ScenarioError("--latency", "a delayed or lossy network needs --mode realtime (lock-step "
                                          "time waits for every message)")
     resolve_domain(sc, args.domain)  # ROS_DOMAIN_ID too, before anything starts
+    if args.static_peers is not None:
+        check_static_peers(args.static_peers)
+    else:
+        check_static_peers([p for p in os.environ.get("ROS_STATIC_PEERS", "").split(";") if p], "ROS_STATIC_PEERS")
     preflight(sc, args.processes, args.bag, mode)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     prog = Progress("run", enabled=not args.quiet)
@@ -249,10 +263,11 @@ def _cmd_report(args) -> int:
 def _cmd_plot(args) -> int:
     from .core.law import control_point
     from .plot import plot_run
+    from .plot import check_output
     from .recording.recorded import load_recorded_run
 
+    check_output(args.output)
     run = load_recorded_run(args.bag)
-
     sc = run.scenario
     law = sc.law
     q = control_point(run.poses, law.control_point_offset)
@@ -271,9 +286,13 @@ def _cmd_plot(args) -> int:
 
 
 def _cmd_animate(args) -> int:
-    from .animate import animate_run
+    from pathlib import Path
+
+    from .animate import animate_run, check_output
     from .recording.recorded import load_recorded_run
 
+    check_options(args)
+    check_output(Path(args.output))
     run = load_recorded_run(args.bag)
     sc = run.scenario
     prog = Progress("animate", enabled=not args.quiet)
@@ -410,7 +429,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("plot", help="draw a recorded run like the paper's Figs. 3-5")
     s.add_argument("bag", help="MCAP file written by the recorder")
-    s.add_argument("-o", "--output", required=True, metavar="FILE.png", help="PNG file to write")
+    s.add_argument("-o", "--output", required=True, metavar="FILE.png",
+                   help="file to write, in the format its extension names (.png, .pdf, .svg, ...)")
     s.add_argument("--title", help="figure title")
     s.set_defaults(func=_cmd_plot)
 

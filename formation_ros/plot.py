@@ -13,7 +13,7 @@ import numpy as np
 from .core.law import LawParams
 from .core.visual import obstacle_clearance, target_distance  # re-exported: the plot's distances
 
-__all__ = ["plot_run", "obstacle_clearance", "target_distance"]
+__all__ = ["plot_run", "check_output", "obstacle_clearance", "target_distance"]
 
 #: Panel titles, in order (the tests look them up).
 TITLES = (
@@ -24,6 +24,32 @@ TITLES = (
     "Distance to the nearest robot",
     "Safety filter",
 )
+
+
+def check_output(path) -> str:
+    """The format the extension of ``path`` names, which matplotlib writes (``png``,
+    ``pdf``, ``svg``, ...), checked with the path before any work: an unknown extension,
+    a format whose program is missing (``pgf`` needs LaTeX) or a path that cannot be
+    written is a :class:`~formation_ros.core.schema.ScenarioError` on ``-o``."""
+    import os
+    import shutil
+
+    from matplotlib import rcParams
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from .core.schema import ScenarioError, path_problem
+
+    ext = os.path.splitext(str(path))[1].lower().lstrip(".")
+    formats = FigureCanvasAgg.get_supported_filetypes()
+    if ext not in formats:
+        raise ScenarioError("-o", f"{path}: the format is chosen by the extension, one of "
+                                  f"{', '.join('.' + f for f in sorted(formats))}")
+    if ext == "pgf" and shutil.which(rcParams["pgf.texsystem"]) is None:
+        raise ScenarioError("-o", f"{path}: .pgf needs {rcParams['pgf.texsystem']}, which is not on PATH")
+    problem = path_problem(str(path))
+    if problem:
+        raise ScenarioError("-o", problem)
+    return ext
 
 
 def _metres(x: float) -> str:
@@ -135,12 +161,13 @@ def plot_run(out_path, times, control_points, names, law: LawParams, min_clearan
              title: str = "", start_points=None, targets=None, min_separation: float = 0.0,
              filter_status=None):
     """Draw a run as the paper's Figs. 3-5 and three panels on the terms beyond the paper,
-    in one 2x3 figure; save it as PNG, return the Figure.
+    in one 2x3 figure; save it in the format of the extension, return the Figure.
 
     Parameters
     ----------
     out_path : str or path-like
-        Where the PNG is written (the directory must exist).
+        Where the figure is written, in the format its extension names (``.png``,
+        ``.pdf``, ``.svg``, ...: :func:`check_output`; the directory must exist).
     times : (T,) array
         Sample times, s.
     control_points : (T, n, 2) array
@@ -280,8 +307,28 @@ def plot_run(out_path, times, control_points, names, law: LawParams, min_clearan
     _plot_filter(ax_filter, times, filter_status, n, t_span)
 
     _finish_plane(fig, ax_xy, q, start, C, l, colours)
-    fig.savefig(out_path, format="png", dpi=120)
+    _save(fig, out_path, check_output(out_path))
     return fig
+
+
+def _save(fig, out_path, fmt: str) -> None:
+    """Write the figure to a new file beside ``out_path``, then put it in place: an
+    existing file is replaced whole or left as it was."""
+    import os
+    import tempfile
+
+    folder = os.path.dirname(os.path.abspath(out_path))
+    fd, part = tempfile.mkstemp(dir=folder, prefix=".plot-", suffix=f".{fmt}")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            fig.savefig(f, format=fmt, dpi=120)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(part, 0o666 & ~umask)  # as a file opened for writing gets (mkstemp makes it private)
+        os.replace(part, out_path)
+    finally:
+        if os.path.exists(part):
+            os.remove(part)
 
 
 def _no_data(ax, text, t_span):

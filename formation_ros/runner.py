@@ -238,6 +238,30 @@ def plan_nodes(scenario: Scenario, mode: str, bag: str | None = None, simulator:
     return nodes
 
 
+def check_static_peers(peers, where: str = "--static-peers") -> None:
+    """Each of ``peers`` an IPv4 address or a host name that resolves to one: the middleware
+    (Fast DDS) refuses to create any node otherwise ("Unable to resolve peer"); refused
+    here in one line naming ``where`` (the option or ``ROS_STATIC_PEERS``)."""
+    import ipaddress
+    import socket
+
+    for peer in peers:
+        try:
+            if isinstance(ipaddress.ip_address(peer), ipaddress.IPv4Address):
+                continue
+            raise ScenarioError(where, f"{peer!r}: an IPv6 address, which the middleware cannot reach; "
+                                       "give an IPv4 address or a host name")
+        except ValueError:
+            pass
+        if not peer or ";" in peer:
+            raise ScenarioError(where, f"{peer!r} is not one address (give each address as its own argument)")
+        try:
+            socket.getaddrinfo(peer, None, socket.AF_INET)
+        except (OSError, UnicodeError) as err:
+            raise ScenarioError(where, f"{peer!r} is not an IPv4 address nor a host name that resolves to one "
+                                       f"({getattr(err, 'strerror', None) or err})") from None
+
+
 def check_domain(domain: int, where: str = "--domain") -> int:
     """A ROS domain id, 0 to 232 (what Fast DDS maps to ports); else refused, naming
     ``where`` (the option or variable it came from)."""

@@ -43,11 +43,12 @@ def format_bytes(n: float) -> str:
     return f"{n:.1f} EiB"  # pragma: no cover
 
 
-def check_fits(needed: float, field: str, what: str, available: int | None = None) -> None:
+def check_fits(needed: float, field: str, what: str, available: int | None = None,
+               remedy: str = "shorten duration or lower simulator.simulation_rate") -> None:
     """Refuse (a :class:`ScenarioError` on ``field``) when ``needed`` bytes are more than
-    :data:`FRACTION` of the memory available; ``what`` says what takes them."""
+    :data:`FRACTION` of the memory available; ``what`` says what takes them, ``remedy``
+    what to change."""
     avail = available_bytes() if available is None else available
     if needed > FRACTION * avail:
         raise ScenarioError(field, f"{what} would need about {format_bytes(needed)} of memory, more than the "
-                                   f"{format_bytes(avail)} available: shorten duration or lower "
-                                   "simulator.simulation_rate")
+                                   f"{format_bytes(avail)} available: {remedy}")

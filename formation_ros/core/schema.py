@@ -37,7 +37,8 @@ from .law import LawParams, SafetyParams, SpacingParams, TargetMotion, control_p
 from .names import expand_topic_name, full_topic_name_problem, namespace_problem, node_name_problem, topic_name_problem
 
 __all__ = [
-    "cmd_timeout_of", "ScenarioError", "Key", "MODES", "INHERIT",
+    "cmd_timeout_of", "ScenarioError", "Key", "MODES", "INHERIT", "REPLAY_RATE", "CLOCK_RATE", "positive_up_to",
+    "ROBOT_TOPICS", "MAX_OBSTACLES",
     "PAPER_KEYS", "SPACING_KEYS", "SAFETY_KEYS", "TARGET_MOTION_KEYS", "AGENT_NODE_KEYS", "target_topics",
     "LAW_KEYS", "RUN_KEYS", "VIEW_KEYS", "SHARED_KEYS", "SIMULATOR_KEYS", "NODE_KEYS", "SIMULATOR_NODE_KEYS",
     "RECORDER_KEYS", "POSE_KEY", "AGENT_KEYS", "SIMULATOR_NODE_PARAMS", "TOPIC_KEYS", "AGENT_TOPIC_KEYS",
@@ -105,6 +106,20 @@ def positive(x):
 
 def nonnegative(x):
     return None if x >= 0 else "must be >= 0"
+
+
+def positive_up_to(limit: float, unit: str = "", why: str = ""):
+    """A refusal: ``> 0`` and at most ``limit`` (``why`` says where the limit comes from)."""
+    def refuse(x):
+        return positive(x) or (None if x <= limit else f"must be at most {limit:g}{unit}: {why}")
+    return refuse
+
+
+#: The replay's playback speed and ``/clock`` rate (``formation-ros replay`` and its node).
+REPLAY_RATE = Key("float", 1.0, positive_up_to(1000.0, "", "faster, a replay outruns its subscribers"), "",
+                  "playback speed: 2.0 plays twice as fast", "> 0, <= 1000")
+CLOCK_RATE = Key("float", 100.0, positive_up_to(1000.0, " Hz", "a /clock in steps of 1 ms"), "Hz",
+                 "how often /clock is published", "> 0, <= 1000")
 
 
 def _mode(x):

@@ -16,11 +16,11 @@ import sys
 import time
 from typing import Callable
 
-import yaml
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from ..core.schema import Key, ScenarioError, positive
+from ..core.scenario import yaml_load
+from ..core.schema import CLOCK_RATE, REPLAY_RATE, Key, ScenarioError, check_value
 from ..recording.bag import BagContents, BagError, read_bag
 from .interfaces import CLOCK_QOS, CLOCK_TOPIC, message_class, ns_stamp
 from .params import load_parameters
@@ -29,24 +29,28 @@ __all__ = ["Replayer", "ReplayNode", "offered_qos", "main"]
 
 REPLAY_KEYS = {
     "bag": Key("string", "", None, "", "the MCAP file to replay", "a file written by the recorder"),
-    "rate": Key("float", 1.0, positive, "", "playback speed: 2.0 plays twice as fast", "> 0"),
+    "rate": REPLAY_RATE,
     "loop": Key("bool", False, None, "", "start again at the end", "true or false"),
     "topics": Key("string_list", [], None, "", "only these topics (default: all)", "topic names"),
     "clock": Key("bool", False, None, "", "publish /clock from the bag's time", "true or false"),
-    "clock_rate": Key("float", 100.0, positive, "Hz", "how often /clock is published", "> 0"),
+    "clock_rate": CLOCK_RATE,
     "wait": Key("float", 2.0, lambda x: None if x >= 0 else "must be >= 0", "s",
                 "wait up to this long for a subscriber on every topic before playing", ">= 0"),
 }
 
 
+#: Largest history depth a replayed topic is given (a bag's offered depth is its writer's word).
+MAX_DEPTH = 10_000
+
+
 def offered_qos(yaml_text: str) -> QoSProfile:
     """The QoS to publish a recorded topic with, from its ``offered_qos_profiles``: the
-    first profile's reliability, durability and depth (at least 10); reliable, volatile,
-    depth 10 when the channel has none."""
+    first profile's reliability, durability and depth (from 10 to :data:`MAX_DEPTH`);
+    reliable, volatile, depth 10 when the channel has none or it is not plain YAML."""
     qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
     try:
-        profiles = yaml.safe_load(yaml_text) if yaml_text else None
-    except yaml.YAMLError:
+        profiles = yaml_load(yaml_text) if yaml_text else None
+    except ScenarioError:
         profiles = None
     if isinstance(profiles, list) and profiles and isinstance(profiles[0], dict):
         p = profiles[0]
@@ -57,8 +61,8 @@ def offered_qos(yaml_text: str) -> QoSProfile:
         if p.get("history") == "keep_all":
             qos.history = HistoryPolicy.KEEP_ALL
         depth = p.get("depth")
-        if isinstance(depth, int):
-            qos.depth = max(10, depth)
+        if isinstance(depth, int) and not isinstance(depth, bool):
+            qos.depth = min(max(10, depth), MAX_DEPTH)
     return qos
 
 
@@ -69,8 +73,8 @@ class Replayer:
 
     def __init__(self, node: Node, bag: BagContents, rate: float = 1.0, topics=None,
                  clock: bool = False, clock_rate: float = 100.0):
-        if not rate > 0:
-            raise ScenarioError("rate", f"must be > 0 (got {rate})")
+        for name, key, value in (("rate", REPLAY_RATE, rate), ("clock_rate", CLOCK_RATE, clock_rate)):
+            check_value(name, key, float(value))
         self.node, self.rate, self.clock, self.clock_period = node, rate, clock, 1.0 / clock_rate
         wanted = set(topics) if topics else None
         if wanted:
@@ -135,15 +139,16 @@ class Replayer:
         for i, m in enumerate(self.messages):
             due = start + (m.log_time - t0) * 1e-9 / self.rate
             while True:
+                if not ok():
+                    return False
                 now = time.monotonic()
                 if self.clock_pub is not None and next_clock <= min(now, due):
-                    self._publish_clock(t0 + (next_clock - start) * self.rate * 1e9)
-                    next_clock += self.clock_period
+                    self._publish_clock(t0 + round((next_clock - start) * self.rate * 1e9))
+                    # the next tick one period on, never in the past: a late tick is not made up
+                    next_clock = max(next_clock + self.clock_period, now)
                     continue
                 if now >= due:
                     break
-                if not ok():
-                    return False
                 wake = due if self.clock_pub is None else min(due, next_clock)
                 time.sleep(min(0.05, max(0.0, wake - now)))
             self.publishers[m.topic].publish(m.data)

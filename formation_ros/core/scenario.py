@@ -142,7 +142,7 @@ def parse_scenario(doc: Any, text: str = "", path: str = "") -> Scenario:
     sections: dict[str, dict[str, Any]] = {}
     for node, body in doc.items():
         if node not in (SHARED, SIMULATOR, RECORDER):
-            raise ScenarioError(str(node), f"unknown section (expected '{SHARED}', '{SIMULATOR}' or '{RECORDER}')")
+            raise ScenarioError(repr(node) if not str(node).strip() else str(node), f"unknown section (expected '{SHARED}', '{SIMULATOR}' or '{RECORDER}')")
         if not isinstance(body, Mapping) or set(body) != {"ros__parameters"} \
                 or not isinstance(body["ros__parameters"], Mapping):
             raise ScenarioError(str(node), "must hold exactly one mapping 'ros__parameters:'")
@@ -201,7 +201,8 @@ def _field(path: tuple) -> str:
     section, ``simulator.step_timeout``, else the dotted path."""
     if len(path) > 2 and path[1] == "ros__parameters" and path[0] in (SHARED, SIMULATOR, RECORDER):
         path = path[2:] if path[0] == SHARED else path[:1] + path[2:]
-    return ".".join(path)
+    name = ".".join(path)
+    return name if name.strip() and all(path) else repr(name)
 
 
 def _check_structure(text: str, where: str) -> None:

@@ -565,7 +565,8 @@ def read_keys(values: Mapping[str, Any], keys: Mapping[str, Key], section: str =
     for name, value in values.items():
         key = keys.get(name) or extra(name)
         if key is None:
-            raise ScenarioError(f"{section}.{name}" if section else name, "unknown key")
+            shown = name if name.strip() and not name.endswith(".") else repr(name)  # '' or 'obstacles.'
+            raise ScenarioError(f"{section}.{shown}" if section else shown, "unknown key")
         try:
             out[name] = check_value(name, key, value)
         except ScenarioError as err:  # named as in the file: simulator.simulation_rate

@@ -76,6 +76,16 @@ def text(old, new):
     return edit
 
 
+def rename(name):
+    """robot_0 renamed ``name`` (the robot list and its pose)."""
+    def edit(doc):
+        p = doc["/**"]["ros__parameters"]
+        p["robots"] = [name if r == "robot_0" else r for r in p["robots"]]
+        poses = doc["simulator"]["ros__parameters"]["initial_poses"]
+        poses[name] = poses.pop("robot_0")
+    return edit
+
+
 SCENARIOS = [
     # duration: zero control steps, and its encodings and neighbours
     ("duration shorter than one period", shared(duration=0.01), "duration", "at least one control period"),
@@ -122,6 +132,38 @@ SCENARIOS = [
     ("domain_id 300", shared(domain_id=300), "domain_id", "from 0 to 232"),
     ("domain_id -5", shared(domain_id=-5), "domain_id", "from 0 to 232"),
     ("domain_id a float", shared(domain_id=3.0), "domain_id", "must be an integer"),
+    # numbers past what a run can count or a ROS parameter can hold (issue 17)
+    ("duration 1e308", text("duration: 25.0 ", "duration: 1e308 "), "duration", "more than a run counts"),
+    ("duration 1.0e+200", text("duration: 25.0 ", "duration: 1.0e+200 "),
+     "duration", "more than a run counts"),
+    ("simulation_rate 1e308", sim(simulation_rate=1e308), "simulator.simulation_rate", "integer multiple"),
+    ("domain_id beyond 64 bits", shared(domain_id=2 ** 70), "domain_id", "64-bit integer"),
+    ("a QoS depth beyond 64 bits", shared(**{"qos": {"odom": {"depth": -2 ** 64}}}), "qos.odom.depth", "64-bit"),
+    ("trail_length beyond 64 bits", shared(trail_length=10 ** 30), "trail_length", "64-bit"),
+    # names, by ROS's rules and length limits (issue 17)
+    ("a 300-character robot name", rename("r" * 300), "robots", "more than the 255 of a ROS node name"),
+    ("a 230-character robot name", rename("r" * 230), "robots",
+     "/obstacle_clearance is 250 characters, more than the 247 of a ROS topic name"),
+    ("a robot name with a dash", rename("robot-0"), "robots", "not '-'"),
+    ("a robot name starting with a digit", rename("0robot"), "robots", "must not start with a digit"),
+    ("a robot name with a slash", rename("a/b"), "robots", "not '/'"),
+    ("world_pose_topic with //", shared(world_pose_topic="/mocap//{robot}"), "world_pose_topic",
+     "must not contain repeated '/'"),
+    ("world_pose_topic too long", shared(world_pose_topic="/" + "m" * 240 + "/{robot}"), "world_pose_topic",
+     "more than the 247 of a ROS topic name"),
+    ("target_pose_topic an unknown substitution", shared(target_pose_topic="/{where}/pose"), "target_pose_topic",
+     "unknown substitution {where}"),
+    ("target_twist_topic a token with a digit", shared(target_twist_topic="/target/1twist"), "target_twist_topic",
+     "token that starts with a digit"),
+    # YAML that is not a ROS 2 parameters file, or that would blow up (issue 17)
+    ("a key given twice", text("k_a: 20.0 ", "k_a: 20.0\n    k_a: 0.5 "), "k_a",
+     "is given twice (lines 13 and 14)"),
+    ("a simulator key given twice", text("simulation_rate: 200.0", "simulation_rate: 200.0\n    simulation_rate: 100.0"),
+     "simulator.simulation_rate", "is given twice"),
+    ("a dotted key also given nested", text("k_a: 20.0 ", "obstacles.x: [2.0]\n    k_a: 20.0 "), "obstacles.x",
+     "is given twice"),
+    ("a section given twice", text("simulator:\n", "simulator:\n  ros__parameters: {}\nsimulator:\n"),
+     "simulator", "is given twice (lines"),
 ]
 
 
@@ -170,6 +212,87 @@ def test_scenario_files_that_are_not_parameters_files(tmp_path, capsys, content,
     path.write_bytes(content)
     code, out, err = run_cli(capsys, "simulate", path)
     assert code == 2 and reason in one_line(err)
+
+
+def alias_bomb(path):
+    """2 KB of nested maps inside ros__parameters that expand past 600 MB if built."""
+    lines = ["/**:", "  ros__parameters:", "    m0: &m0 {" + ", ".join(f"k{j}: 1.0" for j in range(10)) + "}"]
+    lines += [f"    m{i}: &m{i} {{" + ", ".join(f"k{j}: *m{i - 1}" for j in range(10)) + "}" for i in range(1, 9)]
+    path.write_text("\n".join(lines) + "\n")
+    assert path.stat().st_size < 2500
+    return path
+
+
+def obstacles(count):
+    """The paper's scenario with ``count`` obstacles far from everything, on a line (a
+    generator, writing the lists as flow sequences: 200 000 of them fit in 4 MiB)."""
+    def make(path):
+        raw = open(PAPER).read()
+        start = raw.index("    obstacles:")
+        end = raw.index("\n", raw.index("radius:", start))
+        xs = ", ".join(f"{50 + j % 100}.0" for j in range(count))
+        path.write_text(raw[:start] + f"    obstacles:\n      x: [{xs}]\n      y: [{', '.join(['50.0'] * count)}]\n"
+                        f"      radius: [{', '.join(['0.0'] * count)}]" + raw[end:])
+        return path
+    return make
+
+
+def fifo(path):
+    os.mkfifo(path)
+    return path
+
+
+def huge(path):
+    with open(path, "wb") as f:
+        f.write(open(PAPER, "rb").read())
+        f.seek(64 << 20)  # sparse: 64 MB long, no disk taken
+        f.write(b"\n")
+    return path
+
+
+#: (case, how the file is made, words of the line): each finishes within seconds.
+FILES = [
+    ("alias bomb", alias_bomb, "line 4: an alias (*m0): a ROS 2 parameters file has none"),
+    ("merge key", lambda p: (p.write_text(open(PAPER).read().replace("k_a: 20.0", "<<: {k_a: 20.0}")), p)[1],
+     "a merge key (<<)"),
+    ("a key that is a list", lambda p: (p.write_text(open(PAPER).read().replace("k_a: 20.0", "? [k_a]\n    : 20.0")),
+                                        p)[1], "a key must be a name"),
+    ("nested 10 000 deep", lambda p: (p.write_text(open(PAPER).read() + "    x: " + "[" * 10000 + "]" * 10000),
+                                      p)[1], "nest"),
+    ("/dev/zero", lambda p: "/dev/zero", "/dev/zero: is not a regular file"),
+    ("a FIFO nobody writes", fifo, "is not a regular file"),
+    ("a directory", lambda p: (p.mkdir(), p)[1], "is not a regular file"),
+    ("a 64 MB file", huge, "is more than the 4194304 bytes a scenario may take"),
+    ("200 000 obstacles", obstacles(200_000), "obstacles.x: has more than the 100000 entries a list may hold"),
+    ("1001 obstacles", obstacles(1001), "obstacles: 1001 obstacles is more than the 1000 a scenario may hold"),
+]
+
+
+@pytest.mark.parametrize("case,make,words", FILES, ids=[c[0] for c in FILES])
+def test_scenario_files_that_would_hang_or_exhaust_memory_are_refused_at_once(case, make, words, tmp_path,
+                                                                                capsys):
+    import time
+
+    path = make(tmp_path / "x.yaml")
+    for command in ("simulate", "run"):
+        t0 = time.monotonic()
+        code, out, err = run_cli(capsys, command, path, "-q")
+        took = time.monotonic() - t0
+        assert code == 2 and words in one_line(err), err
+        assert took < 10.0, f"{case}: {command} took {took:.1f} s to refuse"
+
+
+def test_a_thousand_obstacles_run_quickly(tmp_path, capsys):
+    """The limit is a size every path that touches obstacles handles fast: checked, the
+    law over them every step, the scores."""
+    import time
+
+    path = obstacles(1000)(tmp_path / "x.yaml")
+    path.write_text(path.read_text().replace("duration: 25.0", "duration: 2.0"))
+    t0 = time.monotonic()
+    code, out, err = run_cli(capsys, "simulate", path, "-q")
+    assert code == 0, err
+    assert "PASS  obstacle avoidance" in out and time.monotonic() - t0 < 30.0
 
 
 def test_scenarios_that_run_and_say_what_happened(capsys, tmp_path):
@@ -291,6 +414,31 @@ OPTIONS = [
     (("replay", "BAG", "--wait", "-3"), "--wait: must be >= 0 (got -3.0)"),
     (("replay", "BAG", "--wait", "inf"), "--wait: must be finite"),
     (("replay", "BAG", "--topics", "/nope"), "topics: not in the bag: /nope"),
+    (("simulate", PAPER, "--seed", "-1"), "--seed: must be >= 0 (got -1)"),
+    (("simulate", PAPER, "--seed", str(2 ** 64)), "--seed: must fit in a 64-bit integer"),
+    (("simulate", PAPER, "--seed", "1.5"), "argument --seed: invalid int value"),
+    (("margin", PAPER, "--seed", "-1"), "--seed: must be >= 0"),
+    (("run", PAPER, "--seed", "-1"), "--seed: must be >= 0"),
+    (("run", PAPER, "--duration", "1e308"), "--duration: is inf control steps"),
+    (("run", PAPER, "--duration", "1e200"), "--duration: is 5e+201 control steps"),
+    (("run", PAPER, "--static-peers", "garbage"), "--static-peers: 'garbage' is not an IPv4 address nor a host name"),
+    (("run", PAPER, "--static-peers", "::1"), "--static-peers: '::1'"),
+    (("run", PAPER, "--static-peers", "10.0.0.1;10.0.0.2"), "is not one address"),
+    (("run", PAPER, "--static-peers", ""), "is not one address"),
+    (("run", PAPER, "--processes", "--static-peers", "garbage"), "--static-peers: 'garbage'"),
+    (("replay", "BAG", "--rate", "1e308"), "--rate: must be at most 1000"),
+    (("replay", "BAG", "--clock-rate", "1e9"), "--clock-rate: must be at most 1000 Hz"),
+    (("animate", "BAG", "-o", "x.gif", "--fps", "1e6"), "--fps: must be from 0.01 to 100"),
+    (("animate", "BAG", "-o", "x.gif", "--fps", "1e-9"), "--fps: must be from 0.01 to 100"),
+    (("animate", "BAG", "-o", "x.gif", "--fps", "0"), "--fps: must be > 0"),
+    (("animate", "BAG", "-o", "x.gif", "--size", "100000"), "--size: must be from 64 to 4096"),
+    (("animate", "BAG", "-o", "x.gif", "--size", "-5"), "--size: must be from 64 to 4096"),
+    (("animate", "BAG", "-o", "x.gif", "--speed", "nan"), "--speed: must be finite"),
+    (("animate", "BAG", "-o", "x.avi"), "the format is chosen by the extension: .gif or .mp4"),
+    (("animate", "BAG", "-o", "/nonexistent_dir/x.gif"), "-o: cannot write /nonexistent_dir/x.gif"),
+    (("plot", "BAG", "-o", "a.txt"), "-o: a.txt: the format is chosen by the extension, one of"),
+    (("plot", "BAG", "-o", "noextension"), "the format is chosen by the extension"),
+    (("plot", "BAG", "-o", "/nonexistent_dir/x.png"), "-o: cannot write /nonexistent_dir/x.png"),
     (("simulate",), "the following arguments are required: scenario"),
     (("bogus",), "argument COMMAND: invalid choice"),
     (("plot", "BAG"), "the following arguments are required: -o/--output"),
@@ -472,6 +620,8 @@ NODE_ARGS = [
     ("replay", ["-p", "clock_rate:=-5.0"], "clock_rate: must be > 0"),
     ("replay", ["-p", "wait:=-3.0"], "wait: must be >= 0"),
     ("replay", ["-p", "rate:=inf"], "rate: must be finite"),
+    ("replay", ["-p", "rate:=1e308"], "rate: must be at most 1000"),
+    ("replay", ["-p", "clock_rate:=1e9"], "clock_rate: must be at most 1000 Hz"),
 ]
 
 

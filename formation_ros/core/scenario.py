@@ -288,14 +288,17 @@ def read_text(path: str | Path) -> str:
         fd = os.open(p, os.O_RDONLY | os.O_NONBLOCK)  # a FIFO opens at once, with or without a writer
     except OSError as err:
         raise ScenarioError(str(p), f"cannot read the file ({err.strerror or err})") from None
-    with os.fdopen(fd, "rb") as f:
-        info = os.fstat(fd)
-        if not stat.S_ISREG(info.st_mode):
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
             raise ScenarioError(str(p), "is not a regular file (a scenario is a YAML file)")
-        try:
+        with os.fdopen(fd, "rb") as f:
+            fd = None  # the file object closes it
             data = f.read(MAX_BYTES + 1)
-        except OSError as err:
-            raise ScenarioError(str(p), f"cannot read the file ({err.strerror or err})") from None
+    except OSError as err:
+        raise ScenarioError(str(p), f"cannot read the file ({err.strerror or err})") from None
+    finally:
+        if fd is not None:
+            os.close(fd)
     if len(data) > MAX_BYTES:
         raise ScenarioError(str(p), f"is more than the {MAX_BYTES} bytes a scenario may take")
     try:

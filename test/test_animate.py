@@ -113,7 +113,7 @@ def test_animate_command_gif_and_errors(paper_view_bag, tmp_path):
     assert r.returncode == 2 and "--fps: must be > 0" in r.stderr and "Traceback" not in r.stderr
     for name in ("x.gif", "x.mp4"):  # refused before any frame is drawn
         r = cli("animate", str(bag), "-o", f"/nonexistent_dir/{name}")
-        assert r.returncode == 2 and "cannot write there" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+        assert r.returncode == 2 and "cannot write /nonexistent_dir" in r.stderr and len(r.stderr.strip().splitlines()) == 1
     # no ffmpeg on PATH: one line that says what to do
     bare = tmp_path / "bin"
     bare.mkdir()

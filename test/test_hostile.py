@@ -691,3 +691,75 @@ def test_run_values_beat_the_scenarios_own_sections(paper):
             node.destroy_node()
         finally:
             rclpy.try_shutdown(context=ctx)
+
+
+# -- replay: bounded, and stopped by its flag however fast /clock is asked for ---------------
+
+def _two_second_bag(path):
+    from formation_ros.recording.bag import BagWriter
+
+    w = BagWriter(path)
+    w.add_channel("/robot_0/cmd_vel", "geometry_msgs/msg/Twist")
+    for t in (0, 2_000_000_000):
+        w.write("/robot_0/cmd_vel", bytes(4 + 48), t, t)
+    w.close()
+    return path
+
+
+class _SlowNode:
+    """What a Replayer needs of a node, with a /clock that takes 3 ms to publish (longer
+    than a 1 kHz tick): a publisher that cannot keep up."""
+
+    def __init__(self):
+        self.clock_ticks = 0
+
+    def create_publisher(self, cls, topic, qos):
+        import time
+        from types import SimpleNamespace
+
+        def publish(msg):
+            if topic == "/clock":
+                self.clock_ticks += 1
+                time.sleep(0.003)
+        return SimpleNamespace(publish=publish, get_subscription_count=lambda: 1)
+
+
+def test_replay_stops_on_its_flag_even_when_clock_ticks_fall_behind(tmp_path):
+    """``replay --clock --clock-rate 1000`` with a /clock slower than its ticks: late ticks
+    are not made up (before, the loop caught up forever and never looked at the stop
+    flag, so SIGTERM was ignored), and a stop request ends the pass at once."""
+    import time
+
+    from formation_ros.nodes.replay import Replayer
+    from formation_ros.recording.bag import read_bag
+
+    node = _SlowNode()
+    r = Replayer(node, read_bag(_two_second_bag(tmp_path / "b.mcap")), clock=True, clock_rate=1000.0)
+    t0 = time.monotonic()
+    assert r.play(lambda: time.monotonic() < t0 + 0.3) is False
+    assert time.monotonic() - t0 < 1.0
+    t0 = time.monotonic()
+    assert r.play() is True  # a whole pass: on time, one tick per publish at most
+    took = time.monotonic() - t0
+    assert 2.0 <= took < 3.0 and node.clock_ticks < 2 * 1000 * took
+
+
+@pytest.mark.processes
+def test_replay_ends_on_sigterm(tmp_path, domain_id):
+    import signal
+    import subprocess
+    import sys
+
+    bag = _two_second_bag(tmp_path / "b.mcap")
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+    p = subprocess.Popen([sys.executable, "-m", "formation_ros.cli", "replay", str(bag), "--loop", "--clock",
+                          "--clock-rate", "1000", "--wait", "0"], stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        assert p.stderr.readline().startswith("replay:")  # playing (its progress line)
+        p.send_signal(signal.SIGTERM)
+        assert p.wait(timeout=10) == 0
+        assert "replay: published" in p.stderr.read()
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()

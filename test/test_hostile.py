@@ -139,6 +139,8 @@ SCENARIOS = [
     ("simulation_rate 1e308", sim(simulation_rate=1e308), "simulator.simulation_rate", "integer multiple"),
     ("domain_id beyond 64 bits", shared(domain_id=2 ** 70), "domain_id", "64-bit integer"),
     ("a QoS depth beyond 64 bits", shared(**{"qos": {"odom": {"depth": -2 ** 64}}}), "qos.odom.depth", "64-bit"),
+    ("a QoS depth past what rclpy takes", shared(**{"qos": {"odom": {"depth": 10 ** 12}}}), "qos.odom.depth",
+     "must be at most 10000"),
     ("trail_length beyond 64 bits", shared(trail_length=10 ** 30), "trail_length", "64-bit"),
     # names, by ROS's rules and length limits (issue 17)
     ("a 300-character robot name", rename("r" * 300), "robots", "more than the 255 of a ROS node name"),
@@ -763,3 +765,19 @@ def test_replay_ends_on_sigterm(tmp_path, domain_id):
         if p.poll() is None:
             p.kill()
             p.wait()
+
+
+def test_animations_past_the_frame_count_or_the_memory_are_refused_before_drawing(monkeypatch, tmp_path):
+    from formation_ros.animate import MAX_FRAMES, AnimateError, animate_run, frame_times
+    from formation_ros.core import memory
+    from formation_ros.core.law import LawParams
+
+    with pytest.raises(AnimateError, match=f"is 3e\\+10 frames, more than the {MAX_FRAMES}"):
+        frame_times(np.array([0.0, 3.0]), 10.0, 1e-9)
+    assert len(frame_times(np.array([0.0, 3.0]), 10.0, 3.0 * 10.0 / (MAX_FRAMES - 1))[0]) == MAX_FRAMES
+    monkeypatch.setattr(memory, "available_bytes", lambda: 100 << 20)  # 100 MiB free
+    law = LawParams(target=[0, 0], circle_radius=1.0, obstacle_centers=np.zeros((0, 2)), obstacle_radii=[])
+    t = np.linspace(0.0, 10.0, 11)
+    with pytest.raises(ScenarioError, match="--size: animate: 101 frames of 2048x2048 would need about"):
+        animate_run(tmp_path / "a.gif", t, np.zeros((11, 1, 3)), ["a"], law, fps=10.0, speed=1.0, size=2048)
+    assert not (tmp_path / "a.gif").exists()

@@ -255,6 +255,15 @@ def _topic_name_or_empty(x):
     return None if not x else _topic_name(x)
 
 
+#: Largest QoS history depth (rclpy refuses depths past 32 bits; the middleware keeps
+#: that many samples per topic).
+MAX_QOS_DEPTH = 10_000
+
+
+def _qos_depth(x):
+    return _at_least_one(x) or (None if x <= MAX_QOS_DEPTH else f"must be at most {MAX_QOS_DEPTH}")
+
+
 def _qos_keys(topic: str, what: str, depth: int = 10, why: str = "") -> dict[str, Key]:
     return {
         f"qos.{topic}.reliability": Key(
@@ -262,8 +271,8 @@ def _qos_keys(topic: str, what: str, depth: int = 10, why: str = "") -> dict[str
             f"QoS reliability of {what}; auto: publishers reliable, subscriptions best effort in "
             "realtime (they match reliable and best-effort publishers alike) and reliable in lockstep",
             "auto, reliable, best_effort"),
-        f"qos.{topic}.depth": Key("int", depth, _at_least_one, "",
-                                  f"QoS history depth (keep last) of {what}{why}", ">= 1"),
+        f"qos.{topic}.depth": Key("int", depth, _qos_depth, "",
+                                  f"QoS history depth (keep last) of {what}{why}", f"1 to {MAX_QOS_DEPTH}"),
     }
 
 

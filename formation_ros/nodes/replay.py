@@ -20,7 +20,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from ..core.scenario import yaml_load
-from ..core.schema import CLOCK_RATE, REPLAY_RATE, Key, ScenarioError, check_value
+from ..core.schema import CLOCK_RATE, MAX_QOS_DEPTH, REPLAY_RATE, Key, ScenarioError, check_value
 from ..recording.bag import BagContents, BagError, read_bag
 from .interfaces import CLOCK_QOS, CLOCK_TOPIC, message_class, ns_stamp
 from .params import load_parameters
@@ -40,7 +40,7 @@ REPLAY_KEYS = {
 
 
 #: Largest history depth a replayed topic is given (a bag's offered depth is its writer's word).
-MAX_DEPTH = 10_000
+MAX_DEPTH = MAX_QOS_DEPTH
 
 
 def offered_qos(yaml_text: str) -> QoSProfile:

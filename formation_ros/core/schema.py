@@ -649,7 +649,7 @@ def rule_robot_names(v, where) -> None:
     for name in v["robots"]:
         problem = _name_problem(name)
         if problem:
-            raise ScenarioError("robots", f"{_short(name)!r} is not a valid robot name (one ROS name: letters, "
+            raise ScenarioError("robots", f"{_short(name)!r} is not a valid ROS name for a robot (letters, "
                                           f"digits, _; not starting with a digit): {problem}")
         if name in seen:
             raise ScenarioError("robots", f"two robots share the name {name!r}")

@@ -10,7 +10,8 @@ picture, ``speed`` seconds of the run per second of the picture.
 
 No ROS: the run comes from :func:`formation_ros.recording.recorded.load_recorded_run`.
 matplotlib draws the frames (Agg, no pyplot); Pillow (which matplotlib needs anyway)
-writes the GIF; an MP4 needs the ``ffmpeg`` program on ``PATH``.
+writes the GIF; an MP4 needs the ``ffmpeg`` program on ``PATH``.  The file is written
+beside ``-o`` and moved there once whole.
 """
 from __future__ import annotations
 
@@ -24,6 +25,7 @@ import numpy as np
 
 from .core.law import LawParams, control_point
 from .core.visual import circle_points, robot_colour, side_line
+from .plot import written_beside
 
 __all__ = ["AnimateError", "Animation", "animate_run", "check_output", "frame_times", "MAX_FRAMES"]
 
@@ -184,47 +186,48 @@ def animate_run(output, times, poses, names, law: LawParams, *, min_clearance: f
     def to_pixel(x: float, y: float) -> tuple[float, float]:
         return (x - x0) / (x1 - x0) * size, (y1 - y) / (y1 - y0) * size
 
-    writer = None
-    frames: list = []
-    try:
-        if ffmpeg is not None:
-            writer = subprocess.Popen(
-                [ffmpeg, "-loglevel", "error", "-y", "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{size}x{size}",
-                 "-r", f"{fps:g}", "-i", "-", "-an", "-c:v", "libx264", "-pix_fmt", "yuv420p", str(out)],
-                stdin=subprocess.PIPE, stderr=subprocess.PIPE)
-        for f, (t, k) in enumerate(zip(ft, idx)):
-            for i in range(n):
-                trails[i].set_data(q[: k + 1, i, 0], q[: k + 1, i, 1])
-                x, y, th = poses[k, i]
-                heads[i].set_data([x, x + head_len * np.cos(th)], [y, y + head_len * np.sin(th)])
-                bodies[i].set_data([x], [y])
-                points[i].set_data([q[k, i, 0]], [q[k, i, 1]])
-            stamp.set_text(f"t = {t:.2f} s")
-            canvas.draw()
-            rgb = np.asarray(canvas.buffer_rgba())[..., :3]
+    with written_beside(out, out.suffix) as part:  # an existing file is replaced whole or kept
+        writer = None
+        frames: list = []
+        try:
+            if ffmpeg is not None:
+                writer = subprocess.Popen(
+                    [ffmpeg, "-loglevel", "error", "-y", "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{size}x{size}",
+                     "-r", f"{fps:g}", "-i", "-", "-an", "-c:v", "libx264", "-pix_fmt", "yuv420p", part],
+                    stdin=subprocess.PIPE, stderr=subprocess.PIPE)
+            for f, (t, k) in enumerate(zip(ft, idx)):
+                for i in range(n):
+                    trails[i].set_data(q[: k + 1, i, 0], q[: k + 1, i, 1])
+                    x, y, th = poses[k, i]
+                    heads[i].set_data([x, x + head_len * np.cos(th)], [y, y + head_len * np.sin(th)])
+                    bodies[i].set_data([x], [y])
+                    points[i].set_data([q[k, i, 0]], [q[k, i, 1]])
+                stamp.set_text(f"t = {t:.2f} s")
+                canvas.draw()
+                rgb = np.asarray(canvas.buffer_rgba())[..., :3]
+                if writer is not None:
+                    try:
+                        writer.stdin.write(np.ascontiguousarray(rgb).tobytes())
+                    except BrokenPipeError:  # ffmpeg stopped: say why
+                        err = writer.stderr.read().decode(errors="replace").strip()
+                        raise AnimateError(f"ffmpeg failed: {err.splitlines()[-1] if err else 'it stopped reading'}") from None
+                else:
+                    frames.append(Image.fromarray(rgb.copy()))
+                if progress is not None:
+                    progress(f + 1, len(ft), f"frame {f + 1}/{len(ft)}")
             if writer is not None:
-                try:
-                    writer.stdin.write(np.ascontiguousarray(rgb).tobytes())
-                except BrokenPipeError:  # ffmpeg stopped: say why
-                    err = writer.stderr.read().decode(errors="replace").strip()
-                    raise AnimateError(f"ffmpeg failed: {err.splitlines()[-1] if err else 'it stopped reading'}") from None
+                writer.stdin.close()
+                err = writer.stderr.read().decode(errors="replace").strip()
+                if writer.wait() != 0:
+                    raise AnimateError(f"ffmpeg failed: {err.splitlines()[-1] if err else 'exit code ' + str(writer.returncode)}")
             else:
-                frames.append(Image.fromarray(rgb.copy()))
-            if progress is not None:
-                progress(f + 1, len(ft), f"frame {f + 1}/{len(ft)}")
-        if writer is not None:
-            writer.stdin.close()
-            err = writer.stderr.read().decode(errors="replace").strip()
-            if writer.wait() != 0:
-                raise AnimateError(f"ffmpeg failed: {err.splitlines()[-1] if err else 'exit code ' + str(writer.returncode)}")
-        else:
-            # one palette for every frame (from the last one, which holds every colour), no dithering
-            palette = frames[-1].quantize(colors=255, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
-            pal = [fr.quantize(palette=palette, dither=Image.Dither.NONE) for fr in frames]
-            pal[0].save(out, save_all=True, append_images=pal[1:], duration=int(round(1000 / fps)), loop=0,
-                        optimize=False)
-    finally:
-        if writer is not None and writer.poll() is None:
-            writer.kill()
-            writer.wait()
+                # one palette for every frame (from the last one, which holds every colour), no dithering
+                palette = frames[-1].quantize(colors=255, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+                pal = [fr.quantize(palette=palette, dither=Image.Dither.NONE) for fr in frames]
+                pal[0].save(part, format="GIF", save_all=True, append_images=pal[1:],
+                            duration=int(round(1000 / fps)), loop=0, optimize=False)
+        finally:
+            if writer is not None and writer.poll() is None:
+                writer.kill()
+                writer.wait()
     return Animation(out, ft, idx, size, size, to_pixel)

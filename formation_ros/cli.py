@@ -37,7 +37,7 @@ OPTIONS = {
                                "must be a ROS domain id from 0 to 232", "", "ROS domain", "0 to 232")),
     "seed": ("--seed", Key("int", None, nonnegative, "", "seed of the losses", ">= 0")),
     "fps": ("--fps", Key("float", None, lambda x: positive(x) or (None if 0.01 <= x <= 100.0 else
-                         "must be from 0.01 to 100 (a GIF's frame time is in hundredths of a second)"),
+                         "must be from 0.01 to 100: a GIF's frame time is in hundredths of a second"),
                          "1/s", "frames per second", "0.01 to 100")),
     "speed": ("--speed", Key("float", None, positive, "", "seconds of the run per second", "> 0")),
     "size": ("--size", Key("int", None, lambda x: None if 64 <= x <= MAX_SIZE else

@@ -8,12 +8,16 @@ canvas directly: no pyplot, no global backend change, safe inside any caller.
 """
 from __future__ import annotations
 
+import contextlib
+import os
+import tempfile
+
 import numpy as np
 
 from .core.law import LawParams
 from .core.visual import obstacle_clearance, target_distance  # re-exported: the plot's distances
 
-__all__ = ["plot_run", "check_output", "obstacle_clearance", "target_distance"]
+__all__ = ["plot_run", "check_output", "written_beside", "obstacle_clearance", "target_distance"]
 
 #: Panel titles, in order (the tests look them up).
 TITLES = (
@@ -31,7 +35,6 @@ def check_output(path) -> str:
     ``pdf``, ``svg``, ...), checked with the path before any work: an unknown extension,
     a format whose program is missing (``pgf`` needs LaTeX) or a path that cannot be
     written is a :class:`~formation_ros.core.schema.ScenarioError` on ``-o``."""
-    import os
     import shutil
 
     from matplotlib import rcParams
@@ -307,21 +310,22 @@ def plot_run(out_path, times, control_points, names, law: LawParams, min_clearan
     _plot_filter(ax_filter, times, filter_status, n, t_span)
 
     _finish_plane(fig, ax_xy, q, start, C, l, colours)
-    _save(fig, out_path, check_output(out_path))
+    fmt = check_output(out_path)
+    with written_beside(out_path, f".{fmt}") as part:
+        fig.savefig(part, format=fmt, dpi=120)
     return fig
 
 
-def _save(fig, out_path, fmt: str) -> None:
-    """Write the figure to a new file beside ``out_path``, then put it in place: an
-    existing file is replaced whole or left as it was."""
-    import os
-    import tempfile
-
+@contextlib.contextmanager
+def written_beside(out_path, suffix: str):
+    """A new file's path beside ``out_path`` (ending in ``suffix``) that replaces
+    ``out_path`` once the block ends, and is removed if it raises: an existing file is
+    replaced whole or left as it was.  Used by the plot and the animation."""
     folder = os.path.dirname(os.path.abspath(out_path))
-    fd, part = tempfile.mkstemp(dir=folder, prefix=".plot-", suffix=f".{fmt}")
+    fd, part = tempfile.mkstemp(dir=folder, prefix=".formation-", suffix=suffix)
+    os.close(fd)
     try:
-        with os.fdopen(fd, "wb") as f:
-            fig.savefig(f, format=fmt, dpi=120)
+        yield part
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(part, 0o666 & ~umask)  # as a file opened for writing gets (mkstemp makes it private)

@@ -781,3 +781,28 @@ def test_animations_past_the_frame_count_or_the_memory_are_refused_before_drawin
     with pytest.raises(ScenarioError, match="--size: animate: 101 frames of 2048x2048 would need about"):
         animate_run(tmp_path / "a.gif", t, np.zeros((11, 1, 3)), ["a"], law, fps=10.0, speed=1.0, size=2048)
     assert not (tmp_path / "a.gif").exists()
+
+
+def test_a_figure_that_fails_midway_leaves_the_existing_file_as_it_was(tmp_path, monkeypatch):
+    from matplotlib.figure import Figure
+
+    from formation_ros.core.law import LawParams
+    from formation_ros.plot import plot_run
+
+    out = tmp_path / "old.png"
+    out.write_bytes(b"the previous figure")
+    law = LawParams(target=[0, 0], circle_radius=1.0, obstacle_centers=np.zeros((0, 2)), obstacle_radii=[])
+
+    def broken(self, fname, **kw):
+        with open(fname, "wb") as f:
+            f.write(b"half a PN")
+        raise OSError(28, "No space left on device")
+    monkeypatch.setattr(Figure, "savefig", broken)
+    with pytest.raises(OSError):
+        plot_run(out, np.linspace(0, 1, 3), np.ones((3, 1, 2)), ["a"], law)
+    assert out.read_bytes() == b"the previous figure" and os.listdir(tmp_path) == ["old.png"]
+    monkeypatch.undo()
+    plot_run(out, np.linspace(0, 1, 3), np.ones((3, 1, 2)), ["a"], law)
+    assert out.read_bytes().startswith(b"\x89PNG") and os.listdir(tmp_path) == ["old.png"]
+    plot_run(tmp_path / "f.pdf", np.linspace(0, 1, 3), np.ones((3, 1, 2)), ["a"], law)
+    assert (tmp_path / "f.pdf").read_bytes().startswith(b"%PDF")  # the format the extension names

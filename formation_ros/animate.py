@@ -210,7 +210,8 @@ def animate_run(output, times, poses, names, law: LawParams, *, min_clearance: f
                         writer.stdin.write(np.ascontiguousarray(rgb).tobytes())
                     except BrokenPipeError:  # ffmpeg stopped: say why
                         err = writer.stderr.read().decode(errors="replace").strip()
-                        raise AnimateError(f"ffmpeg failed: {err.splitlines()[-1] if err else 'it stopped reading'}") from None
+                        why = err.splitlines()[-1] if err else "it stopped reading"
+                        raise AnimateError(f"ffmpeg failed: {why}") from None
                 else:
                     frames.append(Image.fromarray(rgb.copy()))
                 if progress is not None:
@@ -219,7 +220,8 @@ def animate_run(output, times, poses, names, law: LawParams, *, min_clearance: f
                 writer.stdin.close()
                 err = writer.stderr.read().decode(errors="replace").strip()
                 if writer.wait() != 0:
-                    raise AnimateError(f"ffmpeg failed: {err.splitlines()[-1] if err else 'exit code ' + str(writer.returncode)}")
+                    why = err.splitlines()[-1] if err else f"exit code {writer.returncode}"
+                    raise AnimateError(f"ffmpeg failed: {why}")
             else:
                 # one palette for every frame (from the last one, which holds every colour), no dithering
                 palette = frames[-1].quantize(colors=255, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)

@@ -262,8 +262,7 @@ def _cmd_report(args) -> int:
 
 def _cmd_plot(args) -> int:
     from .core.law import control_point
-    from .plot import plot_run
-    from .plot import check_output
+    from .plot import check_output, plot_run
     from .recording.recorded import load_recorded_run
 
     check_output(args.output)

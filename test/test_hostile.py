@@ -160,7 +160,8 @@ SCENARIOS = [
     # YAML that is not a ROS 2 parameters file, or that would blow up (issue 17)
     ("a key given twice", text("k_a: 20.0 ", "k_a: 20.0\n    k_a: 0.5 "), "k_a",
      "is given twice (lines 13 and 14)"),
-    ("a simulator key given twice", text("simulation_rate: 200.0", "simulation_rate: 200.0\n    simulation_rate: 100.0"),
+    ("a simulator key given twice",
+     text("simulation_rate: 200.0", "simulation_rate: 200.0\n    simulation_rate: 100.0"),
      "simulator.simulation_rate", "is given twice"),
     ("a dotted key also given nested", text("k_a: 20.0 ", "obstacles.x: [2.0]\n    k_a: 20.0 "), "obstacles.x",
      "is given twice"),

@@ -35,7 +35,8 @@ from .schema import (
     rule_robot_names, rule_robot_topics,
 )
 
-__all__ = ["Robot", "Scenario", "load_scenario", "parse_scenario", "read_text", "yaml_load", "MAX_BYTES", "MAX_DEPTH", "MAX_ITEMS", "SHARED", "SIMULATOR", "RECORDER"]
+__all__ = ["Robot", "Scenario", "load_scenario", "parse_scenario", "read_text", "yaml_load", "MAX_BYTES", "MAX_DEPTH",
+           "MAX_ITEMS", "SHARED", "SIMULATOR", "RECORDER"]
 
 SHARED = "/**"
 SIMULATOR = "simulator"
@@ -142,7 +143,8 @@ def parse_scenario(doc: Any, text: str = "", path: str = "") -> Scenario:
     sections: dict[str, dict[str, Any]] = {}
     for node, body in doc.items():
         if node not in (SHARED, SIMULATOR, RECORDER):
-            raise ScenarioError(repr(node) if not str(node).strip() else str(node), f"unknown section (expected '{SHARED}', '{SIMULATOR}' or '{RECORDER}')")
+            raise ScenarioError(repr(node) if not str(node).strip() else str(node),
+                                f"unknown section (expected '{SHARED}', '{SIMULATOR}' or '{RECORDER}')")
         if not isinstance(body, Mapping) or set(body) != {"ros__parameters"} \
                 or not isinstance(body["ros__parameters"], Mapping):
             raise ScenarioError(str(node), "must hold exactly one mapping 'ros__parameters:'")

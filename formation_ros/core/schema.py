@@ -34,7 +34,9 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from .law import LawParams, SafetyParams, SpacingParams, TargetMotion, control_point
-from .names import expand_topic_name, full_topic_name_problem, namespace_problem, node_name_problem, topic_name_problem
+from .names import (
+    expand_topic_name, full_topic_name_problem, namespace_problem, node_name_problem, topic_name_problem,
+)
 
 __all__ = [
     "cmd_timeout_of", "ScenarioError", "Key", "MODES", "INHERIT", "REPLAY_RATE", "CLOCK_RATE", "positive_up_to",

@@ -19,6 +19,10 @@ robots, a localisation that re-converged) is taken up again once its new poses h
 agreed with each other, with no accepted pose in between, for :data:`SETTLE` seconds:
 the verdict is then ``"rebased"``, which callers report.
 
+An orientation is a quaternion: :func:`planar_yaw` takes its yaw scale-free (the
+quaternion normalised) when its norm is within :data:`QUATERNION_TOLERANCE` of 1, and
+refuses it otherwise (all zeros, subnormal or tiny, 1e300: no rotation a sender meant).
+
 numpy only, no ROS.  Metres, radians, seconds.
 """
 from __future__ import annotations
@@ -28,8 +32,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["WorldBound", "world_bound", "PoseGate", "plausible_samples",
-           "WORLD_MARGIN", "MAX_REACH", "JUMP_FACTOR", "JUMP_SLACK", "TURN_SLACK", "SETTLE"]
+__all__ = ["WorldBound", "world_bound", "PoseGate", "plausible_samples", "planar_yaw",
+           "QUATERNION_TOLERANCE", "WORLD_MARGIN", "MAX_REACH", "JUMP_FACTOR", "JUMP_SLACK", "TURN_SLACK", "SETTLE"]
 
 #: Metres added around the scenario's extent and the robots' reach.
 WORLD_MARGIN = 10.0
@@ -42,6 +46,9 @@ JUMP_FACTOR = 1.5
 #: Metres and radians any step may add (noise at a standstill, equal stamps).
 JUMP_SLACK = 0.05
 TURN_SLACK = 0.2
+#: How far from 1 a quaternion's norm may be for its yaw to be used (tf2 refuses beyond
+#: 1 % of its squared norm; a sender's float32 rounding or a small tilt stays well inside).
+QUATERNION_TOLERANCE = 0.1
 #: Seconds a new, self-consistent track must last, with no accepted pose in between,
 #: before it replaces the reference.
 SETTLE = 1.0
@@ -86,6 +93,20 @@ def world_bound(points, reach: float, margin: float = WORLD_MARGIN) -> WorldBoun
     grow = (min(reach, MAX_REACH) if math.isfinite(reach) and reach >= 0 else MAX_REACH) + margin
     return WorldBound(float(np.min(p[:, 0] - r)) - grow, float(np.max(p[:, 0] + r)) + grow,
                       float(np.min(p[:, 1] - r)) - grow, float(np.max(p[:, 1] + r)) + grow)
+
+
+def planar_yaw(x: float, y: float, z: float, w: float) -> float | None:
+    """The yaw (rad, in ``(-pi, pi]``) of the quaternion ``(x, y, z, w)`` normalised, or
+    ``None`` when a component is not finite or its norm is not within
+    :data:`QUATERNION_TOLERANCE` of 1.  Exact for rotations about z of any accepted norm."""
+    n2 = x * x + y * y + z * z + w * w  # inf on overflow, 0 on underflow: both refused
+    lo, hi = (1.0 - QUATERNION_TOLERANCE) ** 2, (1.0 + QUATERNION_TOLERANCE) ** 2
+    if not lo <= n2 <= hi:  # NaN too
+        return None
+    # w^2 + x^2 - y^2 - z^2, written n2 - 2 (y^2 + z^2): a unit quaternion (to rounding)
+    # gets the usual 1 - 2 (y^2 + z^2), bit for bit
+    n2 = 1.0 if abs(n2 - 1.0) < 1e-12 else n2
+    return math.atan2(2.0 * (w * z + x * y), n2 - 2.0 * (y * y + z * z))
 
 
 def _turn(a: float, b: float) -> float:

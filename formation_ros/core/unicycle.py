@@ -8,6 +8,8 @@ import math
 
 import numpy as np
 
+from .plausible import planar_yaw
+
 __all__ = ["integrate_arc", "integrate_period", "wrap_angle", "yaw_to_quaternion", "quaternion_to_yaw",
            "planar_pose"]
 
@@ -66,9 +68,10 @@ def quaternion_to_yaw(x: float, y: float, z: float, w: float) -> float:
 def planar_pose(pose) -> tuple[float, float, float] | None:
     """``(x, y, theta)`` of anything shaped like a geometry_msgs/Pose (``position.x/y``,
     ``orientation.x/y/z/w``: a ROS message or a decoded recording), or ``None`` when one
-    of those fields is not finite."""
+    of those fields is not finite or the orientation is no rotation
+    (:func:`~formation_ros.core.plausible.planar_yaw`)."""
     p, o = pose.position, pose.orientation
-    vals = (p.x, p.y, o.x, o.y, o.z, o.w)
-    if not all(math.isfinite(v) for v in vals):
+    th = planar_yaw(o.x, o.y, o.z, o.w)
+    if th is None or not (math.isfinite(p.x) and math.isfinite(p.y)):
         return None
-    return p.x, p.y, quaternion_to_yaw(o.x, o.y, o.z, o.w)
+    return p.x, p.y, th

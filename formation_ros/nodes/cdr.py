@@ -15,7 +15,10 @@ these write as zeros), and every reader reads rclpy's bytes as the message holds
 Offsets in CDR count from the end of the 4-byte encapsulation header; a string is its
 length (with the terminating NUL) as uint32, then its bytes and the NUL; doubles are
 aligned to 8.  The writers write little endian (what ``serialize_message`` writes
-here); the readers read either byte order.  Pure Python (``struct``): no ROS import.
+here); the readers read either byte order.  A pose whose position is not finite, or
+whose orientation is no rotation (:func:`~formation_ros.core.plausible.planar_yaw`: not
+finite, or a norm more than 10 % off 1), is read as ``None``.  Pure Python (``struct``):
+no ROS import.
 """
 from __future__ import annotations
 
@@ -24,7 +27,7 @@ import struct
 from functools import lru_cache
 
 from ..core.stamps import NS
-from ..core.unicycle import quaternion_to_yaw
+from ..core.plausible import planar_yaw
 
 __all__ = ["odometry_bytes", "pose_stamped_bytes", "twist_bytes", "twist_stamped_bytes",
            "odometry_pose_cdr", "odometry_cdr", "pose_stamped_cdr", "pose_stamped_pose_cdr",
@@ -37,8 +40,10 @@ def _align(off: int, k: int) -> int:
     return (off + k - 1) & ~(k - 1)
 
 
-def _finite(*vals) -> bool:
-    return all(math.isfinite(v) for v in vals)
+def _pose(x: float, y: float, qx: float, qy: float, qz: float, qw: float):
+    """``(x, y, yaw)``, or ``None`` (see the module docstring)."""
+    th = planar_yaw(qx, qy, qz, qw)
+    return None if th is None or not (math.isfinite(x) and math.isfinite(y)) else (x, y, th)
 
 
 # -- writing ------------------------------------------------------------------------------
@@ -120,29 +125,27 @@ def _string(data: bytes, order: str, off: int) -> tuple[str, int]:
 
 
 def odometry_pose_cdr(data: bytes):
-    """``(stamp_ns, (x, y, theta))`` of a serialized nav_msgs/Odometry, or ``None`` when a
-    pose field is not finite."""
+    """``(stamp_ns, (x, y, theta))`` of a serialized nav_msgs/Odometry, or ``None`` for a
+    pose that is not one (see the module docstring)."""
     order, stamp, off = _header(data)
     off = _align(off, 4)
     (n,) = struct.unpack_from(order + "I", data, 4 + off)  # child_frame_id
     off = _align(off + 4 + n, 8)
     x, y, _, qx, qy, qz, qw = struct.unpack_from(order + "7d", data, 4 + off)
-    if not _finite(x, y, qx, qy, qz, qw):
-        return None
-    return stamp, (x, y, quaternion_to_yaw(qx, qy, qz, qw))
+    pose = _pose(x, y, qx, qy, qz, qw)
+    return None if pose is None else (stamp, pose)
 
 
 def odometry_cdr(data: bytes):
     """What an agent reads of its own serialized nav_msgs/Odometry: ``(sec, nanosec,
-    frame_id, child_frame_id, (x, y, theta))``, the pose ``None`` when a pose field is not
-    finite; raises ``struct.error`` on bytes too short for the message."""
+    frame_id, child_frame_id, (x, y, theta))``, the pose ``None`` when it is not one;
+    raises ``struct.error`` on bytes too short for the message."""
     order = "<" if data[1] & 1 else ">"
     sec, nsec = struct.unpack_from(order + "iI", data, 4)
     frame, off = _string(data, order, 8)
     child, off = _string(data, order, off)
     x, y, _, qx, qy, qz, qw = struct.unpack_from(order + "7d", data, 4 + _align(off, 8))
-    pose = (x, y, quaternion_to_yaw(qx, qy, qz, qw)) if _finite(x, y, qx, qy, qz, qw) else None
-    return sec, nsec, frame, child, pose
+    return sec, nsec, frame, child, _pose(x, y, qx, qy, qz, qw)
 
 
 def pose_stamped_cdr(data: bytes):
@@ -153,12 +156,11 @@ def pose_stamped_cdr(data: bytes):
 
 def pose_stamped_pose_cdr(data: bytes):
     """``(stamp_ns, (x, y, theta))`` of a serialized geometry_msgs/PoseStamped, or ``None``
-    when a pose field is not finite."""
+    for a pose that is not one."""
     order, stamp, off = _header(data)
     x, y, _, qx, qy, qz, qw = struct.unpack_from(order + "7d", data, 4 + _align(off, 8))
-    if not _finite(x, y, qx, qy, qz, qw):
-        return None
-    return stamp, (x, y, quaternion_to_yaw(qx, qy, qz, qw))
+    pose = _pose(x, y, qx, qy, qz, qw)
+    return None if pose is None else (stamp, pose)
 
 
 def twist_stamped_cdr(data: bytes):
@@ -166,7 +168,7 @@ def twist_stamped_cdr(data: bytes):
     or ``None``."""
     order, stamp, off = _header(data)
     vx, vy = struct.unpack_from(order + "2d", data, 4 + _align(off, 8))
-    if not _finite(vx, vy):
+    if not (math.isfinite(vx) and math.isfinite(vy)):
         return None
     return stamp, (vx, vy)
 
@@ -181,6 +183,6 @@ def twist_command_cdr(data: bytes, stamped: bool):
         _, off = _string(data, order, 8)
         off = _align(off, 8)
     vals = struct.unpack_from(order + "6d", data, 4 + off)
-    if not _finite(*vals):
+    if not all(map(math.isfinite, vals)):
         return None
     return vals[0], vals[5]

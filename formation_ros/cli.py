@@ -138,8 +138,8 @@ def _counts(res) -> str:
     agents = res.agent_dropped or []
     odom = sum(x for x in agents if x is not None)
     if cmd or odom:
-        parts.append(f"{cmd + odom} non-finite messages dropped ({cmd} cmd_vel by the simulator, "
-                     f"{odom} odom by the agents)")
+        parts.append(f"{cmd + odom} messages dropped ({cmd} non-finite cmd_vel by the simulator, "
+                     f"{odom} odom by the agents: non-finite or implausible)")
     unknown = sum(1 for x in agents if x is None)
     if unknown:
         parts.append(f"{unknown} agents' drop counts unknown (killed)")
@@ -225,12 +225,13 @@ def _cmd_run(args) -> int:
     report = score_poses(res.odom_times, res.odom_poses, res.names, sc)
     net = (f", relay: {1000 * args.latency:g} ms one-way, {100 * args.loss:g} % loss" if opts.relayed else "")
     lost = f", DEGRADED: {', '.join(res.lost_nodes)} died during the run" if res.lost_nodes else ""
+    lost += f", DEGRADED: a foreign source drove the robots ({'; '.join(res.foreign)})" if res.foreign else ""
     print_report(report, args.json,
                  f"{sc.path}: {len(sc.robots)} robots, {res.odom_times[-1]:.2f} s, DDS {mode} ({layout}), "
                  f"{res.wall_time:.1f} s wall" + _counts(res) + net + lost)
     if args.strict and not report.passed:
         return 1
-    return EXIT_DEGRADED if res.lost_nodes else 0
+    return EXIT_DEGRADED if res.lost_nodes or res.foreign else 0
 
 
 def _cmd_report(args) -> int:

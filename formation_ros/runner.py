@@ -37,6 +37,7 @@ import numpy as np
 from .core.fleet import log_bytes
 from .core.law import control_point
 from .core.memory import check_fits
+from .core.plausible import WorldBound, world_bound
 from .core.scenario import Scenario
 from .core.stamps import stamp_ns
 from .core.schema import ScenarioError, path_problem
@@ -93,8 +94,10 @@ class RunResult:
     integration step, the published odometry ``odom_times (K,)``, ``odom_poses (K, n, 3)``
     (what is scored and recorded), per-robot commands dropped (non-finite) and clamped
     (beyond the robots' limits) by the simulator, and per-robot odometry messages dropped
-    by the agents (``None`` for an agent whose count is unknown: its process was killed),
-    and the nodes that died during the run (``lost_nodes``: the run went on without them)."""
+    (non-finite or implausible) by the agents (``None`` for an agent whose count is unknown: its process was killed),
+    the nodes that died during the run (``lost_nodes``: the run went on without them), and
+    the robot topics another node than the formation's published on (``foreign``:
+    ``"<topic>: <nodes>"``, what the simulator's PublisherWatch saw)."""
 
     times: np.ndarray
     poses: np.ndarray
@@ -107,6 +110,7 @@ class RunResult:
     clamped: np.ndarray = None
     agent_dropped: list = None
     lost_nodes: list = field(default_factory=list)  # died during the run: it went on without them
+    foreign: list = field(default_factory=list)  # robot topics with a foreign source: not the formation's run
 
     def control_points(self, d: float) -> np.ndarray:
         return control_point(self.poses, d)
@@ -193,6 +197,18 @@ def odom_listeners(scenario: Scenario, shared_feed: bool, relayed: bool = False)
     return len(scenario.names)
 
 
+def scenario_bound(scenario: Scenario) -> WorldBound:
+    """The world bound of a run (:func:`~formation_ros.core.plausible.world_bound`): the
+    robots' starts, the target's path over the run (its waypoints and where it is at the
+    end), the obstacles, grown by how far the fastest robot drives in the run."""
+    law = scenario.law
+    _, waypoints, _ = law.motion.segments(law.target)
+    end, _ = law.motion.state(law.target, scenario.duration)
+    obstacles = [(*o, r) for o, r in zip(law.obstacle_centers.tolist(), law.obstacle_radii.tolist())]
+    points = [*scenario.initial_poses[:, :2].tolist(), *waypoints.tolist(), end.tolist(), *obstacles]
+    return world_bound(points, max(scenario.robot_limits[0], law.v_max) * scenario.duration)
+
+
 def plan_nodes(scenario: Scenario, mode: str, bag: str | None = None, simulator: bool = True,
                options: RunOptions | None = None, shared_feed: bool = False) -> list[NodeSpec]:
     """The nodes of a run, in start order: the recorder (first, so that the simulator can
@@ -208,6 +224,7 @@ def plan_nodes(scenario: Scenario, mode: str, bag: str | None = None, simulator:
         raise ScenarioError("mode", "real robots (no simulator) run in realtime, not lockstep")
     opts = options or RunOptions()
     view = {} if opts.visualize is None else {"visualize": bool(opts.visualize)}
+    bound = scenario_bound(scenario).as_list()  # a copy per agent: no YAML alias in run.yaml
     nodes = []
     if bag is not None:
         rec = {"mode": mode, "output": str(bag), **view}
@@ -219,7 +236,7 @@ def plan_nodes(scenario: Scenario, mode: str, bag: str | None = None, simulator:
                                                    "loss": opts.loss, "seed": opts.seed,
                                                    "prefix": RELAY_PREFIX}))
     for name in scenario.names:
-        agent = {"mode": mode, "use_sim_time": mode == "lockstep", **view}
+        agent = {"mode": mode, "use_sim_time": mode == "lockstep", "world_bound": list(bound), **view}
         if not simulator and scenario.shared["pose_source"] == "odom":
             agent["odom_origin"] = list(scenario.simulator[f"initial_poses.{name}"])
         remaps = ({"odom": f"{RELAY_PREFIX}/{name}/odom", "cmd_vel": f"{RELAY_PREFIX}/{name}/cmd_vel"}
@@ -410,7 +427,7 @@ def run_in_process(scenario: Scenario, options: RunOptions | None = None,
             odom_times, odom_poses = sim.odometry()
             return RunResult(times, poses, tuple(scenario.names), mode, sim.dropped.copy(),
                              time.monotonic() - t0, odom_times, odom_poses, sim.clamped.copy(),
-                             [a.dropped for a in agents])
+                             [a.dropped + sum(a.refused.values()) for a in agents], foreign=sim.publisher_watch.foreign)
         finally:
             for node in nodes:
                 node.destroy_node()
@@ -699,7 +716,7 @@ def run_processes(scenario: Scenario, options: RunOptions | None = None, log=Non
                     raise RunError(f"simulator.trajectory_file: cannot write {own} ({err_.strerror or err_})")
             result = RunResult(data["times"], data["poses"], tuple(scenario.names), mode, data["dropped"],
                                time.monotonic() - t0, data["odom_times"], data["odom_poses"], data["clamped"],
-                               lost_nodes=lost)
+                               lost_nodes=lost, foreign=data["foreign"].tolist())
             _stop_all(started)  # the agents write their counters as they exit
             result.agent_dropped = _agent_counters(specs, stats)
             return result
@@ -734,15 +751,17 @@ def _stop_all(started) -> None:
 
 
 def _agent_counters(specs, folder: Path) -> list:
-    """Each agent's odometry drops from its ``counters()`` file (written at exit, see
-    :func:`formation_ros.nodes.process.run_node`); ``None`` where there is none."""
+    """Each agent's odometry drops (non-finite or implausible) from its ``counters()`` file
+    (written at exit, see :func:`formation_ros.nodes.process.run_node`); ``None`` where
+    there is none."""
     dropped = []
     for spec in specs:
         if spec.executable != "agent":
             continue
         f = folder / (node_name(spec).strip("/").replace("/", ".") + ".json")
         try:
-            dropped.append(int(json.loads(f.read_text())["dropped"]))
+            got = json.loads(f.read_text())
+            dropped.append(int(got["dropped"]) + sum(int(n) for n in got["refused"].values()))
         except (OSError, ValueError, KeyError, TypeError):
             dropped.append(None)
     return dropped

@@ -259,7 +259,7 @@ def test_agent_publishes_scene_markers_trail_and_distances(ros):
 
     from formation_ros.nodes.interfaces import LATCHED_QOS, MARKER_QOS, QOS
 
-    agent = view_agent(ros)
+    agent = view_agent(ros, v_max=10.0)  # the robot below drives at 5 m/s: within its limits
     probe = ros.probe()
     odom = probe.create_publisher(Odometry, "/robot_1/odom", QOS)
     got = {"markers": [], "trail": [], "target": [], "clearance": []}

@@ -6,10 +6,13 @@ Levels and what they mean:
 
 - ``OK``: the agent has odometry and commands its robot;
 - ``WARN``: no odometry yet, odometry older than half of ``odom_timeout`` (stale),
-  pose messages ignored since the last report (non-finite fields, out of order, stale),
-  or other robots (or a live target) dropped from the neighbour set for silence;
-- ``ERROR``: the agent stopped its robot (real time: no odometry for longer than
-  ``odom_timeout``, it commanded zero and waits).
+  pose messages ignored since the last report (each reason of :data:`IGNORED` named
+  with its count), or other robots (or a live target) dropped from the neighbour set for
+  silence;
+- ``ERROR``: a foreign source: another node than the one driving it publishes on the
+  robot's ``cmd_vel`` or ``odom`` (its commands or poses are not the formation's), or
+  the agent stopped its robot (real time: no odometry for longer than ``odom_timeout``,
+  it commanded zero and waits).
 """
 from __future__ import annotations
 
@@ -18,10 +21,23 @@ from dataclasses import dataclass
 
 from .law import LawParams, LawTerms
 
-__all__ = ["OK", "WARN", "ERROR", "LEVEL_NAMES", "AgentState", "Health", "assess"]
+__all__ = ["OK", "WARN", "ERROR", "LEVEL_NAMES", "IGNORED", "AgentState", "Health", "assess"]
 
 OK, WARN, ERROR = 0, 1, 2
 LEVEL_NAMES = {OK: "OK", WARN: "WARN", ERROR: "ERROR"}
+
+#: Why an agent ignores a pose message (its own, or with ``others `` in front, another
+#: robot's or the live target's), and what each reason says in a report.
+IGNORED = {
+    "non-finite": "not a pose (a non-finite field, or an orientation that is no rotation)",
+    "out-of-order": "stamped before the newest one",
+    "stale": "stamped more than odom_timeout ago",
+    "future": "stamped beyond this node's clock plus the tolerance",
+    "frame": "in another frame than the first pose",
+    "bound": "outside the world bound",
+    "jump": "farther from the last pose than the robot's limits allow",
+    "speed": "a target velocity beyond the robots' limits",
+}
 
 
 @dataclass(frozen=True)
@@ -31,8 +47,9 @@ class AgentState:
     ``dropped`` (non-finite odometry messages so far) and ``new_drops`` (since the last
     report): pose messages ignored (non-finite, out of order, stale), the law's terms at
     its latest pose (``None`` before the first), its side sign per obstacle, the commands
-    sent, how many other robots it uses (``neighbours``) and the sources dropped for
-    silence (``silent``)."""
+    sent, how many other robots it uses (``neighbours``), the sources dropped for
+    silence (``silent``), the pose messages ignored since the last report by reason
+    (``ignored``) and the robot topics with a foreign source (``foreign``)."""
 
     robot: str
     mode: str
@@ -46,6 +63,8 @@ class AgentState:
     sign: tuple[float, ...] = ()
     neighbours: int | None = None  # robots whose poses the spacing / safety terms use (None: no such term)
     silent: tuple[str, ...] = ()  # sources dropped from the neighbour set for silence
+    ignored: tuple[tuple[str, int], ...] = ()  # (reason of IGNORED, count) since the last report
+    foreign: tuple[str, ...] = ()  # "<topic>: <nodes>" for each robot topic with a foreign source
 
 
 @dataclass(frozen=True)
@@ -92,7 +111,11 @@ def assess(state: AgentState, law: LawParams) -> Health:
         ("ignored pose messages", str(state.dropped)),
         ("commands sent", str(state.commands_sent)),
     ]
-    if state.stopped:
+    if state.foreign:
+        values.append(("foreign sources", "; ".join(state.foreign)))
+    if state.foreign:
+        level, msg = ERROR, f"foreign source: {'; '.join(state.foreign)} (not the formation's)"
+    elif state.stopped:
         level, msg = ERROR, (f"stopped: no odometry for {age:.2f} s (> odom_timeout {state.odom_timeout:g} s)"
                              if age is not None else "stopped")
     elif age is None:
@@ -100,7 +123,8 @@ def assess(state: AgentState, law: LawParams) -> Health:
     elif age > 0.5 * state.odom_timeout:
         level, msg = WARN, f"odometry stale: the last one is {age:.2f} s old (odom_timeout {state.odom_timeout:g} s)"
     elif state.new_drops:
-        level, msg = WARN, f"ignored {state.new_drops} pose message(s) (non-finite, out of order or stale)"
+        why = ", ".join(f"{n} {reason}" for reason, n in state.ignored) or "non-finite, out of order or stale"
+        level, msg = WARN, f"ignored {state.new_drops} pose message(s): {why}"
     elif state.silent:
         level, msg = WARN, f"no poses from {', '.join(state.silent)}: dropped from the neighbour set"
     else:

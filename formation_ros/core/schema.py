@@ -373,6 +373,10 @@ AGENT_KEYS: dict[str, Key] = {
                        "the robot's pose in the world frame where its odometry reads (0, 0, 0), i.e. its "
                        "start pose: the odom -> world transform (pose_source odom)", "finite"),
     "robots": dataclasses.replace(RUN_KEYS["robots"], default=[], refuse=None), **AGENT_NODE_KEYS,
+    "world_bound": Key("float_list", [], None, "m",
+                       "[xmin, xmax, ymin, ymax]: a pose outside is refused (set by the planner from the "
+                       "scenario; empty: the target, the obstacles and odom_origin grown by 1e5 m)",
+                       "empty, or 4 finite numbers with xmin < xmax, ymin < ymax"),
     **VIEW_KEYS,  # what it shows
 }
 
@@ -737,6 +741,14 @@ def rule_target_path_clear(v, where) -> None:
                     f"<= circle_radius {l:g} m)")
 
 
+def rule_world_bound(v, where) -> None:
+    """An agent's ``world_bound``: empty (derived) or a box ``[xmin, xmax, ymin, ymax]``."""
+    b = v["world_bound"]
+    if b and not (len(b) == 4 and b[0] < b[1] and b[2] < b[3]):
+        raise ScenarioError(where("world_bound"), f"must be empty or [xmin, xmax, ymin, ymax] with xmin < xmax "
+                                                  f"and ymin < ymax (got {list(b)})")
+
+
 _OBSTACLES = ("obstacles.x", "obstacles.y", "obstacles.radius")
 _SAFETY = tuple(SAFETY_KEYS)
 _MOTION = tuple(TARGET_MOTION_KEYS)
@@ -748,6 +760,7 @@ RULES: tuple[tuple[tuple[str, ...], Callable], ...] = (
     (("duration", "control_rate"), rule_control_steps),
     (("simulation_rate", "control_rate"), rule_substeps),
     (("odom_rate", "simulation_rate"), rule_odom_rate),
+    (("world_bound",), rule_world_bound),
     # the start poses: where the simulated robots' table is (an agent knows robots, not poses)
     (_OBSTACLES + ("robots", "control_point_offset", "simulation_rate"), rule_poses),
     (_SAFETY + _OBSTACLES + ("robots", "circle_radius", "target"), rule_safety),

@@ -101,10 +101,15 @@ class Trail:
         self.spacing2 = float(spacing) ** 2
 
     def add(self, x: float, y: float) -> bool:
-        """Add ``(x, y)`` if it is far enough from the last point; returns whether it was."""
+        """Add ``(x, y)`` if it is far enough from the last point; returns whether it was.
+        Any finite point is taken (a distance beyond the float range is ``inf``, never an
+        ``OverflowError``); a non-finite one is not."""
+        if not (math.isfinite(x) and math.isfinite(y)):
+            return False
         if self.points:
             lx, ly = self.points[-1]
-            if (x - lx) ** 2 + (y - ly) ** 2 < self.spacing2 or (x == lx and y == ly):
+            dx, dy = x - lx, y - ly
+            if dx * dx + dy * dy < self.spacing2 or (x == lx and y == ly):
                 return False
         self.points.append((x, y))
         return True

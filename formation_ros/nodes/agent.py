@@ -19,10 +19,38 @@ every robot of ``robots``, and with a live target to its pose and velocity topic
 neighbour set, named in a warning, until it comes back.  The QoS of each topic is a
 parameter (``qos.<topic>.*``, see :func:`~formation_ros.nodes.interfaces.topic_qos`).
 
-A pose message is ignored and counted when a field is not finite (``dropped``), when its
-stamp is older than the newest one seen (``out_of_order``), or, in real time, when its
-stamp is older than ``odom_timeout`` by this node's clock (``stale``: a replayed recording,
-or clocks that are not synchronised).
+A pose message is ignored and counted, by reason (:data:`~formation_ros.core.health.IGNORED`),
+before anything uses it (the law, the markers, the trail, the distances, the diagnostics'
+figures, the pose it publishes):
+
+- ``non-finite`` (``dropped``): a field is not finite, or the orientation is no rotation
+  (a quaternion whose norm is more than 10 % off 1, :func:`~formation_ros.core.plausible.planar_yaw`);
+- ``future``: stamped more than ``odom_timeout`` plus two control periods after this
+  node's clock (real time: the system clock, so clocks must be synchronised to that;
+  lock-step: ``/clock``, which may lag the odometry by a step).  Such a stamp never
+  becomes the newest one, so it cannot make the real poses after it out of order;
+- ``out-of-order`` (``out_of_order``): stamped before the newest pose accepted;
+- ``stale`` (real time): stamped more than ``odom_timeout`` ago by this node's clock (a
+  replayed recording, or clocks that are not synchronised);
+- ``frame``: its frame ids (``header.frame_id``, and an odometry's ``child_frame_id``)
+  are not those of the first pose accepted (another robot's, or another source's);
+- ``bound``: outside ``world_bound`` (``[xmin, xmax, ymin, ymax]`` m, in the world frame:
+  what ``formation-ros run`` and the launch file derive from the scenario's starts, target
+  path and obstacles grown by ``v_max x duration`` and 10 m,
+  :func:`~formation_ros.core.plausible.world_bound`; empty, for an agent started alone
+  on a real robot: the target, the obstacles and ``odom_origin`` grown by 1e5 m);
+- ``jump``: farther from the last accepted pose than the robot's limits (``v_max``,
+  ``w_max``) allow, with a margin (:class:`~formation_ros.core.plausible.PoseGate`); a
+  robot that really was moved (a restarted simulator) is taken up again after 1 s of
+  poses that agree with each other, with a warning.
+
+Each reason is warned about once, and counted in the diagnostics (WARN, by reason).  The
+other robots' and the target's poses get the same rules in the feed (:mod:`.neighbours`).
+A ``/clock`` with a negative time, which rclpy's time source would raise on, is ignored
+and counted (``clock_refused``).  Another node publishing on the robot's ``cmd_vel`` or
+its pose topic is a foreign source (:class:`~formation_ros.nodes.graph.PublisherWatch`):
+the diagnostics go ERROR.  A command the law gives is published within ``v_max`` and
+``w_max`` (a non-finite one, which the law never gives for accepted poses, as zero).
 
 What it shows (shared modules): with ``visualize``, markers, its trail and its distances
 (:mod:`~formation_ros.nodes.visualization`); with ``diagnostics`` (default), its status on
@@ -61,9 +89,10 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
 from ..core.frames import compose, is_identity
-from ..core.health import AgentState
+from ..core.health import IGNORED, AgentState
 from ..core.law import INFEASIBLE, control_one_status, control_point, side_sign, terms_one
 from ..core.lockstep import NeighbourBook
+from ..core.plausible import MAX_REACH, PoseGate, WorldBound, world_bound
 from ..core.prediction import CommandLog, predict
 from ..core.schema import AGENT_KEYS, AGENT_TOPIC_KEYS, ScenarioError, law_from_valid, target_topics
 from ..core.unicycle import planar_pose, yaw_to_quaternion
@@ -94,6 +123,17 @@ def world_pose_topic(template: str, robot: str) -> str:
         raise ScenarioError("world_pose_topic", f"{template!r} names {{robot}}, but the agent is not in a "
                                                 "robot's namespace (-r __ns:=/<robot>)")
     return template.replace("{robot}", robot)
+
+
+def agent_bound(values: dict) -> WorldBound:
+    """The world bound of an agent's validated ``values``: ``world_bound``, or when empty
+    the box around the target, the obstacles and ``odom_origin`` grown by
+    :data:`~formation_ros.core.plausible.MAX_REACH`."""
+    b = values["world_bound"]
+    if b:
+        return WorldBound(*b)
+    obstacles = zip(values["obstacles.x"], values["obstacles.y"], values["obstacles.radius"])
+    return world_bound([values["target"], values["odom_origin"][:2], *obstacles], MAX_REACH)
 
 
 class AgentNode(Node):
@@ -143,9 +183,16 @@ class AgentNode(Node):
         self.sign = None  # side sign per obstacle, fixed from the first control point
         self.last_odom_rx = None  # this node's clock (ns) at the latest accepted pose
         self.stopped = False  # realtime: a zero command was sent for a missing pose
-        self.dropped = 0  # pose messages with a non-finite field
+        self.dropped = 0  # pose messages with a non-finite field (or no rotation)
         self.out_of_order = 0  # pose messages stamped before the newest one seen
         self.stale = 0  # realtime: pose messages stamped more than odom_timeout ago
+        self.refused = dict.fromkeys(("future", "frame", "bound", "jump"), 0)  # implausible pose messages
+        self.rebased = 0  # times a moved robot's poses were taken up again (PoseGate "rebased")
+        self.clock_refused = 0  # /clock messages with a negative time
+        self.bad_commands = 0  # commands the law gave that were not finite: zero sent instead
+        self._warned: set[str] = set()  # the reasons already warned about
+        self._reported: dict[str, int] = {}  # per reason, the count the last diagnostics report told
+        self._frames = None  # (frame_id, child_frame_id) of the first accepted pose
         self._drops_reported = 0  # of the pose messages ignored, how many a diagnostics report told
         self.odom_rx_monotonic = None  # wall time of the latest accepted pose (diagnostics)
         self.commands_sent = 0
@@ -154,6 +201,8 @@ class AgentNode(Node):
         self._frame = "odom"
         self._stamp = None
         self._newest = None  # stamp (ns) of the newest accepted pose message
+        self._guard(values)
+        self._guard_clock()
         self._answered = None  # lockstep: stamp (ns) of the last pose answered
         self._stopped_on_exit = False
 
@@ -292,6 +341,7 @@ class AgentNode(Node):
         if tuple(new["odom_origin"]) != tuple(self.odom_origin) and self.pose is not None and self._raw is not None:
             self.pose = compose(new["odom_origin"], self._raw)
         self.odom_origin = new["odom_origin"]
+        self._guard(new)
         self._configure_sources(new)
         if geometry_changed and self.pose is not None:
             self.sign = self._side_sign(self.pose)  # new problem: sides from where the robot is now
@@ -307,6 +357,43 @@ class AgentNode(Node):
         self.get_logger().info("parameters updated: " + ", ".join(changed))
 
     # -- poses in ------------------------------------------------------------------
+    def _guard(self, values: dict) -> None:
+        """The plausibility rules from validated ``values``: the world bound, the robot's
+        limits, the future tolerance; for this agent's pose and (the first agent of a
+        process) the feed's.  A new bound or new limits start the jump rule afresh."""
+        bound = agent_bound(values)
+        self.future_ns = int((values["odom_timeout"] + 2.0 / values["control_rate"]) * 1e9)
+        gate = getattr(self, "gate", None)
+        if gate is None or (gate.bound, gate.v_max, gate.w_max) != (bound, values["v_max"], values["w_max"]):
+            self.gate = PoseGate(bound, values["v_max"], values["w_max"])
+        self.feed.guard(bound, values["v_max"], values["w_max"], self.future_ns)
+
+    def _guard_clock(self) -> None:
+        """rclpy's time source raises (``ValueError``) on a /clock with a negative time,
+        which would end the process: such a message is ignored and counted instead.  (Its
+        subscription exists when ``use_sim_time`` is set at start, as the planner does.)"""
+        sub = getattr(self._time_source, "_clock_sub", None)
+        if sub is None:
+            return
+        take = sub.callback
+
+        def guarded(msg, take=take):
+            if msg.clock.sec < 0:
+                self.clock_refused += 1
+                self.get_logger().warning(f"ignored a /clock at a negative time ({msg.clock.sec} s; counting "
+                                          "further ones)", once=True)
+                return
+            take(msg)
+
+        sub.callback = guarded
+
+    def _ignore(self, reason: str, detail: str = "") -> None:
+        """Count a pose message ignored for ``reason`` (:data:`IGNORED`); warn once per reason."""
+        self.refused[reason] += 1
+        if reason not in self._warned:
+            self._warned.add(reason)
+            self.get_logger().warning(f"ignored a pose message {IGNORED[reason]}{detail} (counting further ones)")
+
     def _side_sign(self, pose) -> list[float]:
         """The side sign row (one entry per obstacle) from the control point at ``pose``."""
         q = control_point(np.array([pose]), self.law.control_point_offset)
@@ -323,9 +410,8 @@ class AgentNode(Node):
         if pose is None:
             self._drop()
             return
-        if child:
+        if self._take(pose, _Header(Time(sec=sec, nanosec=nsec), frame), self.odom_origin, child) and child:
             self.cmd.frame_id = child
-        self._take(pose, _Header(Time(sec=sec, nanosec=nsec), frame), self.odom_origin)
 
     @quiet_at_shutdown
     def _on_world_pose(self, msg: PoseStamped) -> None:
@@ -337,16 +423,22 @@ class AgentNode(Node):
 
     def _drop(self) -> None:
         self.dropped += 1
-        self.get_logger().warning("dropped a pose message with a non-finite field (counting further drops)",
-                                  once=True)
+        self.get_logger().warning("dropped a pose message with a non-finite field or an orientation that is no "
+                                  "rotation (counting further drops)", once=True)
 
     def _accept(self, stamp: int) -> bool:
-        """Whether a pose stamped ``stamp`` (ns) may be used: not before the newest one
-        seen, and (real time) not older than ``odom_timeout``; counted when not."""
+        """Whether a pose stamped ``stamp`` (ns) may be used by its stamp: not beyond this
+        node's clock plus the tolerance, not before the newest one accepted, and (real time)
+        not older than ``odom_timeout``; counted when not."""
+        now = clock_ns(self.get_clock())
+        if stamp > now + self.future_ns:
+            self._ignore("future", f" ({(stamp - now) * 1e-9:.6g} s ahead; tolerance {self.future_ns * 1e-9:g} s)")
+            return False
         newest = self._newest
         if newest is not None and stamp < newest:
-            if self.mode == "lockstep" and self.get_clock().now().nanoseconds < newest:
+            if self.mode == "lockstep" and now < newest:
                 self._newest = None  # simulated time went back: a new run started, start afresh
+                self.gate.reset()
             else:
                 self.out_of_order += 1
                 self.get_logger().warning(
@@ -354,7 +446,7 @@ class AgentNode(Node):
                     "(out of order; counting further ones)", once=True)
                 return False
         if self.mode == "realtime":
-            self._rx_ns = rx = clock_ns(self.get_clock())
+            self._rx_ns = rx = now
             age = (rx - stamp) * 1e-9
             if age > self.odom_timeout:
                 self.stale += 1
@@ -363,16 +455,39 @@ class AgentNode(Node):
                     "a replayed recording, or this computer's clock and the robot's differ (synchronise "
                     "them); counting further ones", once=True)
                 return False
-        self._newest = stamp
         return True
 
-    def _take(self, pose, header, origin) -> None:
+    def _plausible(self, stamp: int, pose, frames) -> bool:
+        """Whether the world-frame ``pose`` stamped ``stamp`` (ns) with ``frames`` (frame id,
+        child frame id) can be the robot's: its frames, the world bound, the jump rule."""
+        if self._frames is not None and frames != self._frames:
+            self._ignore("frame", f" ({frames[0]!r}, {frames[1]!r}, not {self._frames[0]!r}, {self._frames[1]!r})")
+            return False
+        verdict = self.gate.check(stamp * 1e-9, *pose)
+        if verdict == "rebased":
+            self.rebased += 1
+            self.get_logger().warning(f"the robot's poses jumped to ({pose[0]:.3f} m, {pose[1]:.3f} m) and agreed "
+                                      "with each other since: taken up again from there")
+        elif verdict != "ok":
+            self._ignore(verdict, f" ({self.gate.bound.describe()})" if verdict == "bound" else "")
+            return False
+        self._frames = frames
+        return True
+
+    def _take(self, pose, header, origin, child: str = "") -> bool:
+        """Use a pose (odom frame with ``origin``, else world) if it passes every rule;
+        returns whether it did."""
         stamp = stamp_ns(header.stamp)
         if not self._accept(stamp):
-            return
+            return False
+        raw = pose
         if origin is not None:
-            self._raw = pose
             pose = compose(origin, pose)
+        if not self._plausible(stamp, pose, (header.frame_id, child)):
+            return False
+        self._newest = stamp
+        if origin is not None:
+            self._raw = raw
             self._frame = (header.frame_id or "odom") if is_identity(origin) else "world"
         else:
             self._frame = header.frame_id or "world"
@@ -402,7 +517,7 @@ class AgentNode(Node):
                     else:
                         self._watchdog_timer.reset()
             self._show(header, stamp)
-            return
+            return True
         self.last_odom_rx = self._rx_ns  # read by _accept for this message
         # the link's latency, measured on this message: its stamp against its arrival
         self.link_latency = max(0.0, (self.last_odom_rx - stamp) * 1e-9)
@@ -410,6 +525,7 @@ class AgentNode(Node):
             self.stopped = False
             self.get_logger().info("poses are back: resuming")
         self._show(header, stamp)
+        return True
 
     def _show(self, header, stamp: int) -> None:
         """After the command (what is shown never delays it): markers, trail, distances and
@@ -526,6 +642,12 @@ class AgentNode(Node):
         others, target, target_velocity = self._last_inputs = self._inputs()
         v, w, qx, qy, status = control_one_status(x, y, th, self.sign, self.law, self.index, others, target,
                                                   target_velocity)
+        if not (math.isfinite(v) and math.isfinite(w)):
+            self.bad_commands += 1
+            self.get_logger().error("the law gave a non-finite command: zero sent instead", once=True)
+            v = w = 0.0
+        v_max, w_max = self.law.v_max, self.law.w_max
+        v, w = min(max(v, -v_max), v_max), min(max(w, -w_max), w_max)
         if status:
             self.filter_acted += 1
             if status == INFEASIBLE:
@@ -567,10 +689,17 @@ class AgentNode(Node):
         return True
 
     def counters(self) -> dict:
-        """What a run's summary adds up: pose messages dropped (non-finite) and ignored
-        (out of order, stale), commands sent."""
+        """What a run's summary adds up: pose messages dropped (non-finite), ignored (out of
+        order, stale) and refused as implausible (by reason), commands sent."""
         return {"dropped": self.dropped, "ignored": self.out_of_order + self.stale,
-                "commands_sent": self.commands_sent}
+                "refused": dict(self.refused), "commands_sent": self.commands_sent}
+
+    def ignored_counts(self) -> dict[str, int]:
+        """Pose messages ignored so far, by reason of :data:`IGNORED` (``others ...``: the
+        other robots' and the target's, in this agent's feed)."""
+        own = {"non-finite": self.dropped, "out-of-order": self.out_of_order, "stale": self.stale, **self.refused}
+        return {**own, **{f"others {k}": n for k, n in self.feed.refused.items()},
+                "others non-finite": self.feed.dropped}
 
     def health_state(self) -> AgentState:
         """What the diagnostics report: see :class:`~formation_ros.core.health.AgentState`."""
@@ -578,14 +707,18 @@ class AgentNode(Node):
         if self.pose is not None:
             terms = terms_one(*self.pose, self.sign, self.law, self.index, *self._last_inputs)
         age = None if self.odom_rx_monotonic is None else time.monotonic() - self.odom_rx_monotonic
-        ignored = self.dropped + self.out_of_order + self.stale
+        counts = self.ignored_counts()
+        since = tuple((k, n - self._reported.get(k, 0)) for k, n in counts.items() if n > self._reported.get(k, 0))
+        self._reported = counts
+        ignored = sum(counts.values())
         new = ignored - self._drops_reported
         self._drops_reported = ignored
         return AgentState(robot=self.robot, mode=self.mode, odom_timeout=self.odom_timeout, odom_age=age,
                           stopped=self.stopped, dropped=ignored, new_drops=new,
                           commands_sent=self.commands_sent, terms=terms, sign=tuple(self.sign or ()),
                           neighbours=len(self._last_inputs[0]) if self.others else None,
-                          silent=tuple(sorted(self._source_name(n) for n in self.book.dropped)))
+                          silent=tuple(sorted(self._source_name(n) for n in self.book.dropped)),
+                          ignored=since, foreign=tuple(self.publisher_watch.foreign))
 
     def outgoing(self) -> list:
         """Publishers whose last messages a recorder must still get at the end."""
@@ -597,7 +730,7 @@ class AgentNode(Node):
                 self.stop_robot(repeat=1, wait=0.0)
             except Exception:  # noqa: BLE001 - a context going away while we stop: nothing left to tell
                 pass
-        counts = {"non-finite": self.dropped, "out-of-order": self.out_of_order, "stale": self.stale}
+        counts = self.ignored_counts()
         if any(counts.values()):
             self.get_logger().warning("ignored pose messages: " + ", ".join(
                 f"{n} {what}" for what, n in counts.items() if n))

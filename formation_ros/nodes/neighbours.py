@@ -11,10 +11,19 @@ An agent alone in its process has its own feed; agents sharing a process may sha
 (``formation-ros run`` does): one subscription per topic per process instead of one per
 agent, the same messages, each agent still keeping its own neighbour set and timeouts
 (:class:`~formation_ros.core.lockstep.NeighbourBook` over the shared ``latest``).
-Messages with a non-finite field are dropped and counted.  The feed reads only what the
-law needs (stamp, position, heading or velocity) straight from the CDR bytes
-(:mod:`formation_ros.nodes.cdr`, tested against rclpy's serialisation): no
-message object is built for the other robots' odometry.
+Messages with a non-finite field (or an orientation that is no rotation) are dropped
+and counted (``dropped``).  With the rules of the agents (:meth:`PoseFeed.guard`) a
+sample is also refused and counted by reason (``refused``), before anything uses it:
+stamped beyond the node's clock plus the tolerance (``future``: it never becomes the
+newest stamp of its source), a robot's or the target's position outside the world bound
+(``bound``), a robot's pose farther from its last one than the limits allow (``jump``,
+:class:`~formation_ros.core.plausible.PoseGate`), a target velocity beyond
+``JUMP_FACTOR x v_max`` (``speed``: the scenario refuses a target faster than the
+robots).  The feed reads only what the law needs (stamp, position, heading or velocity)
+straight from the CDR bytes (:mod:`formation_ros.nodes.cdr`, tested against rclpy's
+serialisation): no message object is built for the other robots' odometry, and their
+frame ids are not read (the poses are taken in the world frame, see above; the bound and
+the jump rule still hold).
 """
 from __future__ import annotations
 
@@ -26,8 +35,9 @@ from typing import Callable
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from nav_msgs.msg import Odometry
 
+from ..core.plausible import JUMP_FACTOR, JUMP_SLACK, PoseGate
 from .cdr import odometry_pose_cdr, pose_stamped_cdr, pose_stamped_pose_cdr, twist_stamped_cdr
-from .interfaces import TARGET_QOS, odom_topic
+from .interfaces import TARGET_QOS, clock_ns, odom_topic
 
 __all__ = ["PoseFeed", "TARGET", "TARGET_VELOCITY", "robot_pose_topic"]
 
@@ -64,6 +74,10 @@ class PoseFeed:
         self.subscriptions: dict[str, object] = {}  # topic -> subscription, the sources wanted
         self.listeners: dict[object, Callable[[str, int], None]] = {}
         self.dropped = 0  # messages with a non-finite field
+        self.refused = dict.fromkeys(("future", "bound", "jump", "speed"), 0)  # implausible samples
+        self._rules = None  # (bound, v_max, w_max, future_ns) of guard()
+        self._gates: dict[str, PoseGate] = {}  # per robot or target source
+        self._warned: set[str] = set()
         self._subs: dict[str, object] = {}  # topic -> subscription, every one this feed made
         self._sources: dict[str, Callable[[bytes], None]] = {}  # topic -> its handler as a wanted source
         self._owners: dict[str, Callable[[bytes], None]] = {}  # topic -> an agent's own odometry callback
@@ -115,6 +129,35 @@ class PoseFeed:
             self._sources[target_twist] = lambda m: self._on(TARGET_VELOCITY, twist_stamped_cdr, m)
             self.subscriptions[target_twist] = self._subscription(TwistStamped, target_twist, TARGET_QOS)
 
+    def guard(self, bound, v_max: float, w_max: float, future_ns: int) -> None:
+        """The rules samples are refused by (see the module docstring), from the agents
+        that use this feed (the same in a run; after a live change, the changed agent's,
+        and the jump rule starts afresh)."""
+        rules = (bound, v_max, w_max, future_ns)
+        if self._rules != rules:
+            self._rules, self._gates = rules, {}
+
+    def _refuse(self, source: str, reason: str) -> None:
+        self.refused[reason] += 1
+        if reason not in self._warned:
+            self._warned.add(reason)
+            self.node.get_logger().warning(f"refused a sample of {source.lstrip('@')}: {reason} (counting further "
+                                           "ones, of every source)")
+
+    def _verdict(self, source: str, stamp: int, value) -> str:
+        """``""`` when the sample may be used, else the reason it is refused."""
+        bound, v_max, w_max, future_ns = self._rules
+        if stamp > clock_ns(self.node.get_clock()) + future_ns:
+            return "future"
+        if source == TARGET_VELOCITY:
+            return "speed" if math.hypot(*value) > JUMP_FACTOR * v_max + JUMP_SLACK else ""
+        gate = self._gates.get(source)
+        if gate is None:  # the target: the bound only; a robot: the bound and its limits
+            gate = self._gates[source] = PoseGate(bound, math.inf, math.inf) if source == TARGET else \
+                PoseGate(bound, v_max, w_max)
+        verdict = gate.check(stamp * 1e-9, value[0], value[1], value[2] if len(value) == 3 else 0.0)
+        return "" if verdict in ("ok", "rebased") else verdict
+
     def _on(self, source: str, decode, data: bytes) -> None:
         try:
             got = decode(data)
@@ -130,6 +173,10 @@ class PoseFeed:
         last = self.latest.get(source)
         if last is not None and stamp < last[0]:
             return  # older than what we have: a late resend
+        reason = self._verdict(source, stamp, value) if self._rules is not None else ""
+        if reason:
+            self._refuse(source, reason)
+            return
         self.latest[source] = (stamp, value, time.monotonic())
         d = self.offset
         if d is not None and len(value) == 3:  # a robot's pose: its control point once, for every agent

@@ -25,8 +25,9 @@ Both start once every agent is matched (:class:`~formation_ros.core.lockstep.Sta
 A command with a NaN or infinite field is dropped and counted (a warning once per robot,
 the counts at shutdown); a finite command beyond the robot's own limits (``v_max``,
 ``w_max`` of its section, by default the law's) is clamped to them and counted, as a
-robot driver does.  A second publisher on a robot's ``cmd_vel`` or ``odom`` is warned
-about (:class:`~formation_ros.nodes.graph.PublisherWatch`).  The run ends after ``duration``: the node sets ``done``, writes
+robot driver does.  Another node publishing on a robot's ``cmd_vel`` or ``odom`` is a
+foreign source, warned about (:class:`~formation_ros.nodes.graph.PublisherWatch`) and
+listed in ``trajectory_file`` (``foreign``).  The run ends after ``duration``: the node sets ``done``, writes
 ``trajectory_file`` if one is set, and its ``main`` exits.
 
 ``ros2 run formation_ros simulator --ros-args --params-file config/paper.yaml``
@@ -270,7 +271,7 @@ class SimulatorNode(Node):
             try:
                 np.savez(self.trajectory_file, times=times, poses=poses, names=np.array(self.names),
                          dropped=self.dropped, clamped=self.fleet.clamped, odom_times=odom_times,
-                         odom_poses=odom_poses)
+                         odom_poses=odom_poses, foreign=np.array(self.publisher_watch.foreign, dtype=str))
             except OSError as err:
                 self.trajectory_error = f"trajectory_file: cannot write {self.trajectory_file} ({err.strerror or err})"
                 self.get_logger().error(self.trajectory_error)

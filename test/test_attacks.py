@@ -1,31 +1,40 @@
-"""Attacks on a running loop (issue 11): an attacker node joins a run in this process and
-publishes non-finite, huge-but-finite and stale messages, and floods, on the robots'
-topics.  Every run must finish (no callback raises), act on nothing non-finite, keep every
-robot within its limits, warn about the second publisher, and end with scores that are
-true: recomputed here by hand from the simulator's own trajectory."""
+"""Attacks on a running loop (issues 11 and 17): an attacker node joins a run in this
+process and publishes non-finite, huge-but-finite, implausible, future-stamped and stale
+messages, and floods, on the robots' topics.  Every run must finish (no callback raises),
+act on nothing non-finite or implausible, keep every robot within its limits, name the
+foreign source (the run's ``foreign``, the agent's diagnostics ERROR), and end with
+scores that are true: recomputed here by hand from the simulator's own trajectory.  A
+node killed and started again is not a foreign source."""
 from __future__ import annotations
 
 import math
+import os
+import signal
+import subprocess
+import sys
+import textwrap
 
 import numpy as np
 import pytest
 from geometry_msgs.msg import Twist
-from helpers import odom_msg, realtime_scenario
+from helpers import AGENT_PARAMS, odom_msg, params, poll, realtime_scenario
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
+from rclpy.serialization import serialize_message
 
+from formation_ros.core.health import ERROR, WARN
 from formation_ros.core.metrics import score_poses
 from formation_ros.core.simulation import simulate
 from formation_ros.nodes.interfaces import QOS
-from formation_ros.runner import RunOptions, run_in_process
+from formation_ros.runner import RunOptions, run_in_process, scenario_bound
 
 
 class Attacker:
     """A node in the run's executor: ``every`` seconds it publishes ``make()`` on ``topic``
     (a list of such streams); what robot topics answer is collected in ``seen``."""
 
-    def __init__(self, streams, watch=()):
-        self.streams, self.watch = streams, watch
+    def __init__(self, streams, watch=(), burst=1):
+        self.streams, self.watch, self.burst = streams, watch, burst
         self.node = None
         self.sent = 0
         self.seen: dict[str, list] = {t: [] for t in watch}
@@ -42,7 +51,9 @@ class Attacker:
         ex.add_node(self.node)
 
     def _send(self, pub, make):
-        if not self.sim.done:
+        for _ in range(self.burst):
+            if self.sim.done:
+                return
             pub.publish(make(self.sent))
             self.sent += 1
 
@@ -196,3 +207,208 @@ def test_realtime_huge_commands_at_50_hz_leave_the_run_standing(domain_id):
     within_limits(res, sc)
     rep = score_poses(res.odom_times, res.odom_poses, res.names, sc)
     assert all(r.finite for r in rep.robots)
+
+
+def test_1e300_odometry_flooded_at_20_khz_is_refused_and_reaches_nothing(paper, domain_id):
+    """The issue's case: odometry with x = 1e300 flooded at ~20 kHz into /robot_1/odom
+    ended the one-process run with OverflowError in the trail.  Now every such pose is
+    refused (outside the world bound), counted, never reaches the law (the run is the
+    headless one to 1e-9 m) nor the views (the trail stays inside the bound), and the run
+    names the foreign source; robot_1's diagnostics go ERROR."""
+    sc = paper.with_values(duration=3.0)
+    bound = scenario_bound(sc)
+
+    def odom(k):  # stamped at the current step: neither out of order nor in the future
+        return odom_msg(1e300 if k % 2 else -1e300, 0.5, 0.0, stamp_ns=int(attacker.sim.t * 1e9))
+
+    attacker = Attacker([("/robot_1/odom", Odometry, 0.001, odom)], burst=20)
+    res = run_in_process(sc, RunOptions("lockstep", domain=domain_id, visualize=True), on_nodes=attacker)
+    agent = attacker.agents[1]
+    assert attacker.sent > 2000
+    assert np.max(np.abs(res.poses[..., :2] - simulate(sc).poses[..., :2])) < 1e-9
+    assert agent.refused["bound"] > 1000 and agent.refused["bound"] <= attacker.sent
+    assert res.agent_dropped[1] >= agent.refused["bound"]
+    trail = agent.visual.trail.array()
+    assert len(trail) > 10 and np.isfinite(trail).all() and bound.inside(trail).all()
+    assert any(f.startswith("/robot_1/odom: ") and "/attacker" in f for f in res.foreign)
+    assert agent.diagnostics.last.level == ERROR and "/robot_1/odom" in agent.diagnostics.last.message
+    true_scores(res, sc)
+
+
+def test_odometry_stamped_far_in_the_future_never_blinds_the_agent(paper, domain_id):
+    """Odometry stamped 1e6 s ahead, 2 kHz on /robot_1/odom: each is refused as from the
+    future and counted; none becomes the newest stamp, so no real message after it is out
+    of order, and the lock-step run is the headless one."""
+    sc = paper.with_values(duration=3.0)
+    x, y, th = sc.initial_poses[1]
+    attacker = Attacker([("/robot_1/odom", Odometry, 0.0005,
+                          lambda k: odom_msg(x, y, th, stamp_ns=10**15 + k * 10**6))])
+    res = run_in_process(sc, RunOptions("lockstep", domain=domain_id), on_nodes=attacker)
+    agent = attacker.agents[1]
+    assert attacker.sent > 100 and agent.refused["future"] > 100
+    assert agent.out_of_order == 0
+    assert np.max(np.abs(res.poses[..., :2] - simulate(sc).poses[..., :2])) < 1e-9
+
+
+def _agent(ros, **extra):
+    from formation_ros.nodes.agent import AgentNode
+
+    return ros.add(AgentNode(context=ros.context, namespace="/r", parameter_overrides=params(
+        **{**AGENT_PARAMS, "mode": "realtime", "diagnostics": True, **extra})))
+
+
+def _odom_bytes(x, y, th, stamp_ns, frame="odom", child="r/base_link"):
+    m = odom_msg(x, y, th, stamp_ns)
+    m.header.frame_id, m.child_frame_id = frame, child
+    return serialize_message(m)
+
+
+def test_realtime_agent_refuses_each_implausible_pose_by_reason_and_keeps_the_real_ones(ros):
+    """In real time, handed straight to the odometry callback: the real poses (50 Hz,
+    0.5 m/s) around a future stamp, a foreign frame, a pose outside the world bound and a
+    jump are all used; each bad one is counted under its reason and named in the
+    diagnostics (WARN); a quaternion that is no rotation is dropped, one that is only off
+    unit by 5 % is used, its yaw exact."""
+    import time
+
+    from formation_ros.core.health import assess
+
+    agent = _agent(ros, world_bound=[-10.0, 10.0, -10.0, 10.0])
+    now = time.time_ns()
+    step = 20_000_000
+    used = []
+    real = lambda k: _odom_bytes(2.0 - 0.01 * k, 0.5, math.pi, now + k * step)  # noqa: E731
+    half = lambda k: now + k * step - step // 2  # noqa: E731 - between two real poses
+    bad = {"future": lambda k: _odom_bytes(2.0, 0.5, math.pi, now + 10**15),
+           "frame": lambda k: _odom_bytes(2.0, 0.5, math.pi, half(k), frame="map"),
+           "bound": lambda k: _odom_bytes(1e300, 0.5, math.pi, half(k)),
+           "jump": lambda k: _odom_bytes(5.0, 0.5, math.pi, half(k))}
+    agent._on_odom(real(0))
+    agent.health_state()  # a report: what follows is new
+    for k, (reason, make) in enumerate(bad.items(), start=1):
+        agent._on_odom(make(k))
+        agent._on_odom(real(k))
+        used.append(agent.pose[0])
+    assert used == pytest.approx([2.0 - 0.01 * k for k in range(1, 5)])  # every real pose, none of the bad
+    assert agent.refused == {"future": 1, "frame": 1, "bound": 1, "jump": 1} and agent.out_of_order == 0
+    health = assess(agent.health_state(), agent.law)
+    assert health.level == WARN and all(f"1 {r}" in health.message for r in bad), health.message
+    for w in (0.0, 1e300, 1e-200, 5e-324):  # no rotation: dropped
+        m = odom_msg(2.0 - 0.05, 0.5, 0.0, now + 5 * step)
+        m.pose.pose.orientation.z, m.pose.pose.orientation.w = 0.0, w
+        agent._on_odom(serialize_message(m))
+    assert agent.dropped == 4 and agent.pose[0] == pytest.approx(1.96)
+    m = odom_msg(2.0 - 0.05, 0.5, 0.0, now + 5 * step)
+    m.child_frame_id = "r/base_link"
+    th = math.pi - 0.1  # within w_max of the last heading
+    m.pose.pose.orientation.z, m.pose.pose.orientation.w = 1.05 * math.sin(th / 2), 1.05 * math.cos(th / 2)
+    agent._on_odom(serialize_message(m))
+    assert agent.pose[2] == pytest.approx(th, abs=1e-12)
+
+
+def test_a_negative_clock_is_ignored_not_raised(ros):
+    from builtin_interfaces.msg import Time
+    from rosgraph_msgs.msg import Clock
+
+    agent = _agent(ros, mode="lockstep", use_sim_time=True)
+    sub = agent._time_source._clock_sub
+    sub.callback(Clock(clock=Time(sec=-5)))
+    sub.callback(Clock(clock=Time(sec=3)))
+    assert agent.clock_refused == 1 and agent.get_clock().now().nanoseconds == 3 * 10**9
+
+
+@pytest.mark.realtime
+def test_realtime_foreign_flood_is_degraded_in_the_run_and_error_in_the_diagnostics(domain_id):
+    """2 kHz of valid commands from a second node on robot a's cmd_vel: the run's
+    ``foreign`` names the topic and both nodes, robot a's diagnostics go ERROR."""
+    sc = realtime_scenario(duration=3.0)
+    attacker = Attacker([("/a/cmd_vel", Twist, 0.0005, lambda k: Twist())])
+    res = run_in_process(sc, RunOptions(domain=domain_id), on_nodes=attacker)
+    assert res.foreign == ["/a/cmd_vel: /a/agent, /attacker"]
+    last = attacker.agents[0].diagnostics.last
+    assert last.level == ERROR and "/a/cmd_vel: /a/agent, /attacker" in last.message
+    assert attacker.agents[1].diagnostics.last.level != ERROR
+
+
+FLOOD = textwrap.dedent("""
+    import sys, rclpy
+    from geometry_msgs.msg import Twist
+    from rclpy.node import Node
+    rclpy.init()
+    node = Node(sys.argv[1], namespace=sys.argv[2])
+    pub = node.create_publisher(Twist, sys.argv[3], 10)
+    node.create_timer(float(sys.argv[4]), lambda: pub.publish(Twist()))
+    print("up", flush=True)
+    rclpy.spin(node)
+""")
+
+
+def _publisher(domain, name, namespace, topic, every=0.01):
+    """A node of its own process publishing zero Twists on ``topic`` every ``every`` s."""
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
+    p = subprocess.Popen([sys.executable, "-c", FLOOD, name, namespace, topic, str(every)], env=env,
+                         stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, start_new_session=True)
+    assert p.stdout.readline().strip() == "up"
+    return p
+
+
+@pytest.mark.processes
+def test_cli_run_with_a_foreign_flood_says_degraded_and_exits_3(tmp_path, domain_id, shm_clean):
+    """The same flood from another process, against ``formation-ros run``: its header says
+    DEGRADED and names the foreign source, its exit code is 3 (EXIT_DEGRADED)."""
+    import yaml
+
+    sc = realtime_scenario(duration=3.0)
+    path = tmp_path / "rt.yaml"
+    doc = {"/**": {"ros__parameters": {**{k: (list(v) if isinstance(v, tuple) else v) for k, v in {
+        "target": [0.0, 0.0], "circle_radius": 0.5, "k_a": 20.0, "k_nu": 5.0, "control_point_offset": 0.05,
+        "u_max": 1.0, "v_max": 1.0, "w_max": 20.0, "duration": 3.0, "robots": ["a", "b"],
+        "mode": "realtime"}.items()}, "obstacles": {"x": [1.3], "y": [0.0], "radius": [0.3]}}},
+        "simulator": {"ros__parameters": {"initial_poses": {
+            "a": [2.5, 0.2, math.pi], "b": [2.5, -0.3, math.pi]}}}}
+    path.write_text(yaml.safe_dump(doc))
+    assert sc.names == ["a", "b"]
+    flood = _publisher(domain_id, "intruder", "/", "/a/cmd_vel", every=0.0005)
+    try:
+        run = subprocess.run([sys.executable, "-m", "formation_ros.cli", "run", str(path), "-q",
+                              "--domain", str(domain_id)], capture_output=True, text=True, timeout=120)
+    finally:
+        os.killpg(flood.pid, signal.SIGKILL)
+        flood.wait()
+    assert run.returncode == 3, run.stderr
+    header = run.stdout.splitlines()[0]
+    assert "DEGRADED: a foreign source drove the robots (/a/cmd_vel: /a/agent, /intruder)" in header, run.stdout
+    assert "Traceback" not in run.stderr
+
+
+@pytest.mark.processes
+def test_a_node_killed_and_started_again_is_not_a_foreign_source(ros, domain_id, shm_clean):
+    """SIGKILL leaves the dead node's endpoints in the graph (Fast DDS's lease): the topic
+    has two publishers of /robot_0/agent for a while.  That is one source restarted: no
+    warning, nothing foreign.  A node of another name then is one."""
+    from formation_ros.nodes.graph import PublisherWatch
+
+    probe = ros.probe("watcher")
+    watch = PublisherWatch(probe, ["/robot_0/cmd_vel"], period=0.1)
+    first = _publisher(domain_id, "agent", "/robot_0", "/robot_0/cmd_vel")
+    try:
+        poll(lambda: watch.check() or watch.sources["/robot_0/cmd_vel"], timeout=20, what="the first agent",
+             between=lambda: ros.executor.spin_once(timeout_sec=0.05))
+        os.killpg(first.pid, signal.SIGKILL)
+        first.wait()
+        again = _publisher(domain_id, "agent", "/robot_0", "/robot_0/cmd_vel")
+        poll(lambda: probe.count_publishers("/robot_0/cmd_vel") == 2, timeout=20,
+             what="the dead and the restarted agent's endpoints", between=lambda: ros.executor.spin_once(timeout_sec=0.05))
+        for _ in range(5):
+            ros.executor.spin_once(timeout_sec=0.1)
+            watch.check()
+        assert watch.warnings == 0 and watch.foreign == [], watch.sources
+        other = _publisher(domain_id, "teleop", "/", "/robot_0/cmd_vel")
+        poll(lambda: watch.check() or watch.foreign, timeout=20, what="the foreign source",
+             between=lambda: ros.executor.spin_once(timeout_sec=0.05))
+        assert watch.foreign == ["/robot_0/cmd_vel: /robot_0/agent, /teleop"] and watch.warnings == 1
+    finally:
+        for p in (first, locals().get("again"), locals().get("other")):
+            if p is not None and p.poll() is None:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait()

@@ -30,6 +30,9 @@ __all__ = ["PublisherWatch", "PERIOD"]
 #: Seconds between two looks at the graph.
 PERIOD = 1.0
 
+#: rmw's node name of an endpoint discovered before its node (it is named a moment later).
+_UNKNOWN = "_NODE_NAME_UNKNOWN_"
+
 #: What the nodes of a context saw, by topic: ``(monotonic time, count, publishing nodes)``.
 _SEEN: "weakref.WeakKeyDictionary[object, dict[str, tuple[float, int, frozenset]]]" = weakref.WeakKeyDictionary()
 
@@ -57,11 +60,12 @@ class PublisherWatch:
             return got[2]
         count = self.node.count_publishers(topic)
         if got is not None and count == got[1]:
-            names = got[2]
-        else:
-            names = frozenset(f"{i.node_namespace.rstrip('/')}/{i.node_name}"
-                              for i in self.node.get_publishers_info_by_topic(topic))
-        shared[topic] = (now, count, names)
+            return got[2]
+        infos = self.node.get_publishers_info_by_topic(topic)
+        names = frozenset(f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos
+                          if i.node_name != _UNKNOWN)
+        # an endpoint whose node is not known yet is asked about again at the next look
+        shared[topic] = (now, -1 if any(i.node_name == _UNKNOWN for i in infos) else count, names)
         return names
 
     @property

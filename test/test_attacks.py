@@ -218,21 +218,50 @@ def test_1e300_odometry_flooded_at_20_khz_is_refused_and_reaches_nothing(paper, 
     sc = paper.with_values(duration=3.0)
     bound = scenario_bound(sc)
 
-    def odom(k):  # stamped at the current step: neither out of order nor in the future
-        return odom_msg(1e300 if k % 2 else -1e300, 0.5, 0.0, stamp_ns=int(attacker.sim.t * 1e9))
+    def odom(k):  # the simulator's frames, stamped at the current step: only the bound refuses it
+        m = odom_msg(1e300 if k % 2 else -1e300, 0.5, 0.0, stamp_ns=int(attacker.sim.t * 1e9))
+        m.child_frame_id = "robot_1/base_link"
+        return m
 
     attacker = Attacker([("/robot_1/odom", Odometry, 0.001, odom)], burst=20)
     res = run_in_process(sc, RunOptions("lockstep", domain=domain_id, visualize=True), on_nodes=attacker)
     agent = attacker.agents[1]
     assert attacker.sent > 2000
     assert np.max(np.abs(res.poses[..., :2] - simulate(sc).poses[..., :2])) < 1e-9
-    assert agent.refused["bound"] > 1000 and agent.refused["bound"] <= attacker.sent
+    # the subscription keeps the last 10: many are overwritten before they are taken
+    assert agent.refused["bound"] > 200 and agent.refused["bound"] <= attacker.sent
     assert res.agent_dropped[1] >= agent.refused["bound"]
     trail = agent.visual.trail.array()
     assert len(trail) > 10 and np.isfinite(trail).all() and bound.inside(trail).all()
     assert any(f.startswith("/robot_1/odom: ") and "/attacker" in f for f in res.foreign)
     assert agent.diagnostics.last.level == ERROR and "/robot_1/odom" in agent.diagnostics.last.message
     true_scores(res, sc)
+
+
+@pytest.mark.realtime
+def test_realtime_1e300_odometry_flood_stamped_now_leaves_the_run_standing(domain_id):
+    """The issue's run: in real time, 1e300 odometry stamped with this computer's clock at
+    ~20 kHz on b's odom ended the run with OverflowError (the trail) within a second.  Now
+    the run ends on time, every such pose is refused by the bound, b's trail and pose stay
+    inside it, every robot within its limits, the foreign source named."""
+    import time
+
+    sc = realtime_scenario(duration=3.0)
+    bound = scenario_bound(sc)
+
+    def odom(k):
+        m = odom_msg(1e300 if k % 2 else -1e300, 0.5, 0.0, stamp_ns=time.time_ns())
+        m.child_frame_id = "b/base_link"
+        return m
+
+    attacker = Attacker([("/b/odom", Odometry, 0.001, odom)], burst=20)
+    res = run_in_process(sc, RunOptions(domain=domain_id, visualize=True), on_nodes=attacker)
+    agent = attacker.agents[1]
+    assert res.times[-1] >= sc.duration and agent.refused["bound"] > 200
+    assert bound.contains(*agent.pose[:2]) and bound.inside(agent.visual.trail.array()).all()
+    assert any(f.startswith("/b/odom: ") for f in res.foreign)
+    within_limits(res, sc)
+    assert all(r.finite for r in score_poses(res.odom_times, res.odom_poses, res.names, sc).robots)
 
 
 def test_odometry_stamped_far_in_the_future_never_blinds_the_agent(paper, domain_id):

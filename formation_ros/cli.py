@@ -148,7 +148,8 @@ def _counts(res) -> str:
         parts.append(f"{clamped} commands clamped to the robots' limits")
     return "".join(f", {p}" for p in parts)
 
-#: ``run`` exit code when a node died during the run and it went on without it.
+#: ``run`` exit code when a node died during the run and it went on without it, or a
+#: foreign source drove a robot.
 EXIT_DEGRADED = 3
 
 

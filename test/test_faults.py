@@ -61,6 +61,7 @@ def test_50_ms_and_10_percent_loss_keep_every_claim(paper, domain_id):
     rep = score_poses(res.odom_times, res.odom_poses, res.names, sc)
     assert rep.passed, rep.format_table()
     assert min(r.min_clearance for r in rep.robots) > 0.2
+    assert res.foreign == []  # the relay is the one source of the robots' topics
 
 
 def test_missing_agents_at_start_are_an_error_unless_allowed(paper, domain_id):
@@ -210,6 +211,8 @@ def test_agent_killed_and_restarted_its_robot_stops_then_converges(ros, tmp_path
         wait_for(ros.executor, lambda: abs(np.hypot(*(sim.poses[0, :2] + 0.05 * np.array(
             [math.cos(sim.poses[0, 2]), math.sin(sim.poses[0, 2])]) - target)) - sc.law.circle_radius) < 1e-3,
             timeout=60, what="robot a on the circle, driven by the new agent")
+        # the dead agent's endpoints may linger in the graph: the same node restarted, not a foreign source
+        assert sim.publisher_watch.foreign == [] and sim.publisher_watch.warnings == 0
     finally:
         for p in procs:
             if p.poll() is None:

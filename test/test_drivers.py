@@ -168,8 +168,8 @@ def test_stale_and_out_of_order_odometry_is_ignored_and_counted(ros):
     pub.publish(odom(2.5, 0.3))  # older than the newest seen, though not stale
     wait_for(ex, lambda: agent.out_of_order == 1, what="the out-of-order message counted")
     assert agent.pose[0] == 2.0
-    pub.publish(odom(1.9, 0.0))
-    wait_for(ex, lambda: agent.pose[0] == 1.9, what="newer odometry accepted again")
+    pub.publish(odom(1.97, 0.0))  # 3 cm on: within the robot's limits (a jump would be refused)
+    wait_for(ex, lambda: agent.pose[0] == 1.97, what="newer odometry accepted again")
     assert agent.stale == 3 and agent.out_of_order == 1 and agent.dropped == 0
 
 

@@ -219,7 +219,6 @@ def check_agents(nodes):
         assert math.isfinite(v) and math.isfinite(w) and abs(v) <= v_max and abs(w) <= w_max
 
 
-@settings(max_examples=60)
 @given(st.lists(st.tuples(st.sampled_from(["/r/odom", "/b/odom", "/s/odom"]), wire(odometry())), max_size=12))
 def test_odometry_of_any_field_values_or_bytes_into_the_agents(nodes, batch):
     nodes.fresh()
@@ -235,7 +234,6 @@ def test_odometry_of_any_field_values_or_bytes_into_the_agents(nodes, batch):
         assert used + refused == sent  # every message used or counted
 
 
-@settings(max_examples=60)
 @given(st.lists(st.one_of(st.tuples(st.just("/target/pose"), wire(pose_stamped())),
                           st.tuples(st.just("/target/twist"), wire(twist_stamped()))), max_size=12),
        st.lists(pose_stamped(), max_size=6))
@@ -255,7 +253,6 @@ def test_target_and_world_poses_of_any_values_into_the_agents(nodes, batch, worl
         assert math.hypot(*vel[1]) <= 1.5 * nodes.rt.law.v_max + 0.05
 
 
-@settings(max_examples=60)
 @given(st.lists(st.tuples(st.integers(-2**31, 2**31 - 1), st.integers(0, 2**32 - 1)), max_size=8))
 def test_clock_of_any_time_into_a_lockstep_agent(nodes, clocks):
     """A negative /clock made rclpy's time source raise (ValueError): ignored, counted."""
@@ -267,7 +264,6 @@ def test_clock_of_any_time_into_a_lockstep_agent(nodes, clocks):
     sub.callback(Clock(clock=Time(sec=0, nanosec=0)))  # back to the start for the other tests
 
 
-@settings(max_examples=60)
 @given(st.lists(wire(twist()), max_size=12), st.booleans())
 def test_commands_of_any_values_or_bytes_into_the_simulator(nodes, batch, stamped):
     sim = nodes.sim

@@ -749,6 +749,15 @@ def rule_world_bound(v, where) -> None:
                                                   f"and ymin < ymax (got {list(b)})")
 
 
+def _timer_rate(name: str):
+    """A rule: ``name`` (Hz) is a timer's rate, so its period must be one rclpy can make
+    (1e-6 to 1e6 Hz; 5e-324 Hz has an infinite period, 1e308 Hz one of 0 ns)."""
+    def rule(v, where) -> None:
+        if not 1e-6 <= v[name] <= 1e6:
+            raise ScenarioError(where(name), f"must be from 1e-6 to 1e6 Hz (a timer's rate; got {v[name]:g})")
+    return rule
+
+
 _OBSTACLES = ("obstacles.x", "obstacles.y", "obstacles.radius")
 _SAFETY = tuple(SAFETY_KEYS)
 _MOTION = tuple(TARGET_MOTION_KEYS)
@@ -761,6 +770,7 @@ RULES: tuple[tuple[tuple[str, ...], Callable], ...] = (
     (("simulation_rate", "control_rate"), rule_substeps),
     (("odom_rate", "simulation_rate"), rule_odom_rate),
     (("world_bound",), rule_world_bound),
+    *(((k,), _timer_rate(k)) for k in ("control_rate", "diagnostics_rate", "visualization_rate")),
     # the start poses: where the simulated robots' table is (an agent knows robots, not poses)
     (_OBSTACLES + ("robots", "control_point_offset", "simulation_rate"), rule_poses),
     (_SAFETY + _OBSTACLES + ("robots", "circle_radius", "target"), rule_safety),

@@ -125,6 +125,12 @@ def world_pose_topic(template: str, robot: str) -> str:
     return template.replace("{robot}", robot)
 
 
+def _ns(seconds: float) -> int:
+    """A span of seconds as integer nanoseconds, at most 1e9 s (31 years: longer is forever
+    for a stamp, and 1e308 s would not be an integer)."""
+    return int(min(seconds, 1e9) * 1e9)
+
+
 def agent_bound(values: dict) -> WorldBound:
     """The world bound of an agent's validated ``values``: ``world_bound``, or when empty
     the box around the target, the obstacles and ``odom_origin`` grown by
@@ -362,7 +368,7 @@ class AgentNode(Node):
         limits, the future tolerance; for this agent's pose and (the first agent of a
         process) the feed's.  A new bound or new limits start the jump rule afresh."""
         bound = agent_bound(values)
-        self.future_ns = int((values["odom_timeout"] + 2.0 / values["control_rate"]) * 1e9)
+        self.future_ns = _ns(values["odom_timeout"] + 2.0 / values["control_rate"])
         gate = getattr(self, "gate", None)
         if gate is None or (gate.bound, gate.v_max, gate.w_max) != (bound, values["v_max"], values["w_max"]):
             self.gate = PoseGate(bound, values["v_max"], values["w_max"])
@@ -609,7 +615,7 @@ class AgentNode(Node):
         else:  # real time: like its own, a pose stamped more than odom_timeout ago is not used
             if not self._now_ns:
                 self._now_ns = clock_ns(self.get_clock())
-            oldest = self._now_ns - int(self.odom_timeout * 1e9)
+            oldest = self._now_ns - _ns(self.odom_timeout)
             others = [(j, p[0], p[1]) for r, j in pairs if (p := pts.get(r)) is not None and p[2] >= oldest]
             if len(others) < len(pairs):  # some missing or stale: count the stale ones
                 self.neighbour_stale += sum(1 for r, _ in pairs if (p := pts.get(r)) is not None and p[2] < oldest)

@@ -45,7 +45,7 @@ def stamps(draw):
     if where == "now":
         return split_ns(time.time_ns() + int(draw(OFFSETS) * NS))
     if where == "sim":
-        return split_ns(max(0, int(draw(st.floats(0.0, 2.0)) * NS)))
+        return split_ns(max(0, int(draw(st.floats(0.0, 4.0)) * NS)))
     return draw(st.integers(-2**31, 2**31 - 1)), draw(st.integers(0, 2**32 - 1))
 
 

@@ -27,7 +27,7 @@ figures, the pose it publishes):
   (a quaternion whose norm is more than 10 % off 1, :func:`~formation_ros.core.plausible.planar_yaw`);
 - ``future``: stamped more than ``odom_timeout`` plus two control periods after this
   node's clock (real time: the system clock, so clocks must be synchronised to that;
-  lock-step: ``/clock``, which may lag the odometry by a step).  Such a stamp never
+  lock-step: ``/clock``, which may lag the odometry, so 1 s more).  Such a stamp never
   becomes the newest one, so it cannot make the real poses after it out of order;
 - ``out-of-order`` (``out_of_order``): stamped before the newest pose accepted;
 - ``stale`` (real time): stamped more than ``odom_timeout`` ago by this node's clock (a
@@ -368,7 +368,8 @@ class AgentNode(Node):
         limits, the future tolerance; for this agent's pose and (the first agent of a
         process) the feed's.  A new bound or new limits start the jump rule afresh."""
         bound = agent_bound(values)
-        self.future_ns = _ns(values["odom_timeout"] + 2.0 / values["control_rate"])
+        lag = 1.0 if values["mode"] == "lockstep" else 0.0  # /clock is best effort in rclpy: it may lag
+        self.future_ns = _ns(values["odom_timeout"] + 2.0 / values["control_rate"] + lag)
         gate = getattr(self, "gate", None)
         if gate is None or (gate.bound, gate.v_max, gate.w_max) != (bound, values["v_max"], values["w_max"]):
             self.gate = PoseGate(bound, values["v_max"], values["w_max"])

@@ -427,7 +427,8 @@ def test_a_node_killed_and_started_again_is_not_a_foreign_source(ros, domain_id,
         first.wait()
         again = _publisher(domain_id, "agent", "/robot_0", "/robot_0/cmd_vel")
         poll(lambda: probe.count_publishers("/robot_0/cmd_vel") == 2, timeout=20,
-             what="the dead and the restarted agent's endpoints", between=lambda: ros.executor.spin_once(timeout_sec=0.05))
+             what="the dead and the restarted agent's endpoints",
+             between=lambda: ros.executor.spin_once(timeout_sec=0.05))
         for _ in range(5):
             ros.executor.spin_once(timeout_sec=0.1)
             watch.check()

@@ -412,6 +412,10 @@ AGENT_KEYS: dict[str, Key] = {
                        "the robot's pose in the world frame where its odometry reads (0, 0, 0), i.e. its "
                        "start pose: the odom -> world transform (pose_source odom)", "finite"),
     "robots": dataclasses.replace(RUN_KEYS["robots"], default=[], refuse=None), **AGENT_NODE_KEYS,
+    "world_bound": Key("float_list", [], None, "m",
+                       "[xmin, xmax, ymin, ymax]: a pose outside is refused (set by the planner from the "
+                       "scenario; empty: the target, the obstacles and odom_origin grown by 1e5 m)",
+                       "empty, or 4 finite numbers with xmin < xmax, ymin < ymax"),
     **VIEW_KEYS,  # what it shows
 }
 
@@ -858,6 +862,23 @@ def rule_target_path_clear(v, where) -> None:
                 f"<= circle_radius {l:g} m)")
 
 
+def rule_world_bound(v, where) -> None:
+    """An agent's ``world_bound``: empty (derived) or a box ``[xmin, xmax, ymin, ymax]``."""
+    b = v["world_bound"]
+    if b and not (len(b) == 4 and b[0] < b[1] and b[2] < b[3]):
+        raise ScenarioError(where("world_bound"), f"must be empty or [xmin, xmax, ymin, ymax] with xmin < xmax "
+                                                  f"and ymin < ymax (got {list(b)})")
+
+
+def _timer_rate(name: str):
+    """A rule: ``name`` (Hz) is a timer's rate, so its period must be one rclpy can make
+    (1e-6 to 1e6 Hz; 5e-324 Hz has an infinite period, 1e308 Hz one of 0 ns)."""
+    def rule(v, where) -> None:
+        if not 1e-6 <= v[name] <= 1e6:
+            raise ScenarioError(where(name), f"must be from 1e-6 to 1e6 Hz (a timer's rate; got {v[name]:g})")
+    return rule
+
+
 _OBSTACLES = ("obstacles.x", "obstacles.y", "obstacles.radius")
 _SAFETY = tuple(SAFETY_KEYS)
 _MOTION = tuple(TARGET_MOTION_KEYS)
@@ -871,6 +892,8 @@ RULES: tuple[tuple[tuple[str, ...], Callable], ...] = (
     (("simulation_rate", "control_rate"), rule_substeps),
     (("duration", "simulation_rate"), rule_samples),
     (("odom_rate", "simulation_rate"), rule_odom_rate),
+    (("world_bound",), rule_world_bound),
+    *(((k,), _timer_rate(k)) for k in ("control_rate", "diagnostics_rate", "visualization_rate")),
     # the start poses: where the simulated robots' table is (an agent knows robots, not poses)
     (_OBSTACLES + ("robots", "control_point_offset", "simulation_rate"), rule_poses),
     (_SAFETY + _OBSTACLES + ("robots", "circle_radius", "target"), rule_safety),

@@ -68,13 +68,22 @@ POSE_SOURCES = ("odom", "world_pose")
 QOS_TOPICS = ("odom", "cmd_vel", "pose", "world_pose")
 
 
+def one_line(text: str) -> str:
+    """``text`` with every control character (a newline in a key a file wrote, a NUL)
+    written as its escape (``\\n``), so a message built from it stays one line."""
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() or c == " " else repr(c)[1:-1] for c in text)
+
+
 class ScenarioError(ValueError):
-    """Invalid scenario or parameter: ``str(err)`` is ``"<field>: <reason>"``, one line."""
+    """Invalid scenario or parameter: ``str(err)`` is ``"<field>: <reason>"``, one line
+    (control characters in either, e.g. from a key a file wrote, are escaped)."""
 
     def __init__(self, field: str, reason: str):
-        self.field = field
-        self.reason = reason
-        super().__init__(f"{field}: {reason}")
+        self.field = one_line(str(field))
+        self.reason = one_line(str(reason))
+        super().__init__(f"{self.field}: {self.reason}")
 
 
 class _Inherit:

@@ -148,8 +148,31 @@ def _counts(res) -> str:
         parts.append(f"{clamped} commands clamped to the robots' limits")
     return "".join(f", {p}" for p in parts)
 
-#: ``run`` exit code when a node died during the run and it went on without it.
+#: ``run`` exit code when a node died during the run and it went on without it, or the run
+#: was not what it says (a lock-step step without an agent's command, a real-time stall).
 EXIT_DEGRADED = 3
+
+
+def _not_as_said(res, report) -> tuple[str, bool]:
+    """``(header text, degraded)``: the steps a lock-step run took without an agent's
+    command (then every claim of ``report`` is marked not lock-step), the real-time stops
+    by ``cmd_timeout`` (counted) and stalls (every robot stopped at once: degraded)."""
+    from .core.lockstep import describe_missed
+
+    parts = []
+    missed = describe_missed(res.names, res.missed_steps)
+    if missed:
+        parts.append(f"DEGRADED: not lock-step: steps taken without the agent's command: {missed}")
+        for claim in report.claims.values():
+            claim["not_lockstep"] = missed
+            claim["text"] += " [not lock-step]"
+    stops = [] if res.timeouts is None else [(r, int(c)) for r, c in zip(res.names, res.timeouts) if c]
+    if stops:
+        parts.append(f"{sum(c for _, c in stops)} stops by cmd_timeout ({', '.join(f'{r}: {c}' for r, c in stops)})")
+    if res.stalls:
+        parts.append(f"DEGRADED: stalled {len(res.stalls)} time{'s' if len(res.stalls) > 1 else ''} (every robot "
+                     f"stopped by cmd_timeout at once, at t = {', '.join(f'{t:.2f}' for t in res.stalls)} s)")
+    return "".join(f", {p}" for p in parts), bool(missed or res.stalls)
 
 
 def _check_network_options(args) -> None:
@@ -225,12 +248,15 @@ def _cmd_run(args) -> int:
     report = score_poses(res.odom_times, res.odom_poses, res.names, sc)
     net = (f", relay: {1000 * args.latency:g} ms one-way, {100 * args.loss:g} % loss" if opts.relayed else "")
     lost = f", DEGRADED: {', '.join(res.lost_nodes)} died during the run" if res.lost_nodes else ""
+    honesty, degraded = _not_as_said(res, report)
+    if honesty and args.json:  # no header line in JSON: the same words on stderr
+        print(f"formation-ros: warning: {honesty[2:]}", file=sys.stderr)
     print_report(report, args.json,
                  f"{sc.path}: {len(sc.robots)} robots, {res.odom_times[-1]:.2f} s, DDS {mode} ({layout}), "
-                 f"{res.wall_time:.1f} s wall" + _counts(res) + net + lost)
+                 f"{res.wall_time:.1f} s wall" + _counts(res) + net + lost + honesty)
     if args.strict and not report.passed:
         return 1
-    return EXIT_DEGRADED if res.lost_nodes else 0
+    return EXIT_DEGRADED if res.lost_nodes or degraded else 0
 
 
 def _cmd_report(args) -> int:

@@ -20,6 +20,7 @@ output path that cannot be written.  SIGINT and SIGTERM end a run in either layo
 from __future__ import annotations
 
 import contextlib
+import copy
 import json
 import os
 import shutil
@@ -36,6 +37,7 @@ import numpy as np
 
 from .core.fleet import log_bytes
 from .core.law import control_point
+from .core.lockstep import missed_of_rows
 from .core.memory import check_fits
 from .core.scenario import Scenario
 from .core.stamps import stamp_ns
@@ -94,7 +96,11 @@ class RunResult:
     (what is scored and recorded), per-robot commands dropped (non-finite) and clamped
     (beyond the robots' limits) by the simulator, and per-robot odometry messages dropped
     by the agents (``None`` for an agent whose count is unknown: its process was killed),
-    and the nodes that died during the run (``lost_nodes``: the run went on without them)."""
+    and the nodes that died during the run (``lost_nodes``: the run went on without them).
+    ``missed_steps``: lock-step, per robot, the ``[first, last]`` ranges of steps the
+    simulator took without its command (any: the run is not lock-step); ``timeouts``: real
+    time, per robot, the stops by ``cmd_timeout``; ``stalls``: real time, the simulated
+    times (s) every driven robot was stopped by it at once."""
 
     times: np.ndarray
     poses: np.ndarray
@@ -107,6 +113,14 @@ class RunResult:
     clamped: np.ndarray = None
     agent_dropped: list = None
     lost_nodes: list = field(default_factory=list)  # died during the run: it went on without them
+    missed_steps: list = field(default_factory=list)
+    timeouts: np.ndarray = None
+    stalls: list = field(default_factory=list)
+
+    @property
+    def lockstep(self) -> bool:
+        """A lock-step run in which every step had every agent's command."""
+        return self.mode == "lockstep" and not any(len(r) for r in self.missed_steps)
 
     def control_points(self, d: float) -> np.ndarray:
         return control_point(self.poses, d)
@@ -410,7 +424,8 @@ def run_in_process(scenario: Scenario, options: RunOptions | None = None,
             odom_times, odom_poses = sim.odometry()
             return RunResult(times, poses, tuple(scenario.names), mode, sim.dropped.copy(),
                              time.monotonic() - t0, odom_times, odom_poses, sim.clamped.copy(),
-                             [a.dropped for a in agents])
+                             [a.dropped for a in agents], missed_steps=copy.deepcopy(sim.missed_steps),
+                             timeouts=sim.timeouts.copy(), stalls=list(sim.stalls))
         finally:
             for node in nodes:
                 node.destroy_node()
@@ -699,7 +714,8 @@ def run_processes(scenario: Scenario, options: RunOptions | None = None, log=Non
                     raise RunError(f"simulator.trajectory_file: cannot write {own} ({err_.strerror or err_})")
             result = RunResult(data["times"], data["poses"], tuple(scenario.names), mode, data["dropped"],
                                time.monotonic() - t0, data["odom_times"], data["odom_poses"], data["clamped"],
-                               lost_nodes=lost)
+                               lost_nodes=lost, missed_steps=missed_of_rows(data["missed"], len(scenario.names)),
+                               timeouts=data["timeouts"], stalls=data["stalls"].tolist())
             _stop_all(started)  # the agents write their counters as they exit
             result.agent_dropped = _agent_counters(specs, stats)
             return result

@@ -6,11 +6,15 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["StepBook", "StartGate", "NeighbourBook", "RESEND_AFTER"]
+__all__ = ["StepBook", "StartGate", "NeighbourBook", "RESEND_AFTER", "ALIVE_WAIT", "describe_missed",
+           "StallWatch", "missed_rows", "missed_of_rows"]
 
 #: Wall time (s) after which a step's odometry is sent again to the agents that have not
 #: answered (they answer each stamp once), in case it went out before they matched.
 RESEND_AFTER = 0.5
+#: A step waits this many ``step_timeout`` for an agent that is still alive (its
+#: ``cmd_vel`` publisher is on the ROS graph) before it goes on without it.
+ALIVE_WAIT = 12
 
 
 class StepBook:
@@ -18,26 +22,33 @@ class StepBook:
 
     :meth:`begin` opens a step; :meth:`answer` records robot ``i``'s command and says
     when every awaited robot has answered; :meth:`overdue` gives up on the robots still
-    silent after ``step_timeout`` (they become *absent*: stopped for the step and not
-    waited for again until they answer); :meth:`to_resend` says who should get the step's
-    odometry again.
+    silent after ``step_timeout`` whose agent is not alive, and on every robot still silent
+    after ``alive_wait`` times that (they become *absent*: stopped for the step and not
+    waited for again until they answer); :meth:`to_report` says when to name the robots a
+    step still waits for; :meth:`to_resend` says who should get the step's odometry again;
+    :meth:`close` notes, per robot, the steps taken without its command (``missed``:
+    ``[first, last]`` ranges): a run with any is not lock-step.
     """
 
-    def __init__(self, n: int, step_timeout: float, resend_after: float = RESEND_AFTER):
+    def __init__(self, n: int, step_timeout: float, resend_after: float = RESEND_AFTER,
+                 alive_wait: float = ALIVE_WAIT):
         self.n = n
         self.step_timeout = step_timeout
         self.resend_after = resend_after
+        self.alive_wait = alive_wait
         self.answered = [False] * n
         self.absent: set[int] = set()
         self.pending = n  # answers still awaited this step
         self.opened_at = -math.inf
         self.sent_at = -math.inf
+        self.said_at = -math.inf
+        self.missed: list[list[list[int]]] = [[] for _ in range(n)]
 
     def begin(self, now: float) -> None:
         """A new step: nobody has answered; the absent are not awaited."""
         self.answered = [False] * self.n
         self.pending = self.n - len(self.absent)
-        self.opened_at = self.sent_at = now
+        self.opened_at = self.sent_at = self.said_at = now
 
     def answer(self, i: int) -> tuple[bool, bool]:
         """Robot ``i`` answered: ``(first answer this step, it was absent until now)``.
@@ -61,15 +72,36 @@ class StepBook:
         """Robots awaited this step that have not answered."""
         return [j for j in range(self.n) if not self.answered[j] and j not in self.absent]
 
-    def overdue(self, now: float) -> list[int]:
-        """The awaited robots still silent ``step_timeout`` after the step opened: they are
-        now absent (the caller stops them for this step).  Empty while within time."""
-        waiting = self.waiting()
-        if not waiting or now - self.opened_at <= self.step_timeout:
+    def overdue(self, now: float, alive=()) -> list[int]:
+        """The awaited robots given up on now (the caller stops them for this step): silent
+        ``step_timeout`` after the step opened and not in ``alive`` (robots whose agent is
+        alive), or silent ``alive_wait`` times that long.  They are now absent."""
+        elapsed = now - self.opened_at
+        if elapsed <= self.step_timeout:
             return []
-        self.absent.update(waiting)
-        self.pending = 0
+        late = [j for j in self.waiting() if j not in alive or elapsed > self.alive_wait * self.step_timeout]
+        self.absent.update(late)
+        self.pending -= len(late)
+        return late
+
+    def to_report(self, now: float) -> list[int]:
+        """The awaited robots to name as still awaited: every ``step_timeout`` s of a wait."""
+        waiting = self.waiting()
+        if not waiting or now - self.said_at <= self.step_timeout:
+            return []
+        self.said_at = now
         return waiting
+
+    def close(self, step: int) -> None:
+        """Step ``step`` is taken: note it for every robot that did not answer it."""
+        for j, answered in enumerate(self.answered):
+            if answered:
+                continue
+            ranges = self.missed[j]
+            if ranges and ranges[-1][1] == step - 1:
+                ranges[-1][1] = step
+            else:
+                ranges.append([step, step])
 
     def to_resend(self, now: float) -> list[int]:
         """The awaited robots to send the step's odometry again (every ``resend_after`` s)."""
@@ -78,6 +110,52 @@ class StepBook:
             return []
         self.sent_at = now
         return waiting
+
+
+def missed_rows(missed) -> list[list[int]]:
+    """Per-robot step ranges as rows ``[robot, first, last]`` (what a trajectory file holds)."""
+    return [[j, a, b] for j, ranges in enumerate(missed) for a, b in ranges]
+
+
+def missed_of_rows(rows, n: int) -> list[list[list[int]]]:
+    """The inverse of :func:`missed_rows` for ``n`` robots."""
+    missed = [[] for _ in range(n)]
+    for j, a, b in rows:
+        missed[int(j)].append([int(a), int(b)])
+    return missed
+
+
+def describe_missed(names, missed) -> str:
+    """``missed`` (per robot, ``[first, last]`` step ranges) as one phrase: ``robot_0
+    steps 311-312 (2), robot_3 step 40 (1)``; "" when there are none."""
+    parts = []
+    for name, ranges in zip(names, missed):
+        if len(ranges):
+            steps = ", ".join(f"{a}" if a == b else f"{a}-{b}" for a, b in ranges)
+            count = sum(b - a + 1 for a, b in ranges)
+            parts.append(f"{name} step{'s' if count > 1 else ''} {steps} ({count})")
+    return ", ".join(parts)
+
+
+class StallWatch:
+    """Real time: the moments every driven robot is stopped by ``cmd_timeout`` at once (a
+    stall: no agent is in control).  :meth:`update` takes, each tick, which robots are
+    stale and which have ever been commanded; ``stalls`` holds the times they began.  A
+    stall needs two driven robots (one late command of a lone robot is a timeout)."""
+
+    def __init__(self):
+        self.stalls: list[float] = []
+        self.stalled = False
+
+    def update(self, t: float, stale, driven) -> bool:
+        """Whether a stall begins at time ``t`` (s); ``stale``, ``driven``: bools per robot."""
+        both = [s for s, d in zip(stale, driven) if d]
+        now = len(both) >= 2 and all(both)
+        begins = now and not self.stalled
+        self.stalled = now
+        if begins:
+            self.stalls.append(t)
+        return begins
 
 
 class StartGate:

@@ -44,7 +44,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
 from ..core.fleet import Fleet, log_bytes
-from ..core.lockstep import StartGate, StepBook
+from ..core.lockstep import StallWatch, StartGate, StepBook, describe_missed, missed_rows
 from ..core.memory import check_fits
 from ..core.schema import (
     SIMULATOR_NODE_PARAMS, ScenarioError, cmd_timeout_of, motion_of, path_problem, substeps_of, target_topics,
@@ -265,15 +265,36 @@ class SimulatorNode(Node):
         self.cpu_finished = time.thread_time()
         times, poses = self.trajectory()
         self.get_logger().info(f"run finished: {self.t:.3f} s simulated, {len(times)} samples")
+        missed = describe_missed(self.names, self.missed_steps)
+        if missed:
+            self.get_logger().error(f"not lock-step: steps taken without an agent's command: {missed}")
         if self.trajectory_file:
             odom_times, odom_poses = self.odometry()
             try:
                 np.savez(self.trajectory_file, times=times, poses=poses, names=np.array(self.names),
                          dropped=self.dropped, clamped=self.fleet.clamped, odom_times=odom_times,
-                         odom_poses=odom_poses)
+                         odom_poses=odom_poses, timeouts=self.timeouts, stalls=np.array(self.stalls, dtype=float),
+                         missed=np.array(missed_rows(self.missed_steps), dtype=int).reshape(-1, 3))
             except OSError as err:
                 self.trajectory_error = f"trajectory_file: cannot write {self.trajectory_file} ({err.strerror or err})"
                 self.get_logger().error(self.trajectory_error)
+
+    @property
+    def missed_steps(self) -> list:
+        """Lock-step: per robot, the ``[first, last]`` ranges of steps taken without its
+        command (any makes the run not lock-step); real time: none."""
+        return self.driver.book.missed if self.mode == "lockstep" else [[] for _ in self.names]
+
+    @property
+    def timeouts(self) -> np.ndarray:
+        """Real time: per robot, how often ``cmd_timeout`` stopped it (lock-step: zeros)."""
+        return self.driver.timeouts if self.mode == "realtime" else np.zeros(self.n, dtype=int)
+
+    @property
+    def stalls(self) -> list[float]:
+        """Real time: the simulated times (s) every driven robot was stopped by
+        ``cmd_timeout`` at once (lock-step: none)."""
+        return self.driver.stall.stalls if self.mode == "realtime" else []
 
     @property
     def clamped(self) -> np.ndarray:
@@ -335,16 +356,21 @@ class LockstepDriver:
             if node.try_start(now):
                 self._publish_step()
             return
-        late = self.book.overdue(now)
+        late = self.book.overdue(now, self.alive())
         if late:
+            node.get_logger().error(
+                f"step {self.step}: no command from {', '.join(node.names[j] for j in late)} within "
+                f"{now - self.book.opened_at:.1f} s: stopped for this step, not waited for until it answers "
+                "(the run is not lock-step from here)")
+        if self.book.complete:  # every awaited agent answered or was given up on; or all absent:
+            self._advance()  # nobody's answer will advance the step (each new step's odometry
+            return  # still goes to all, so they can return)
+        still = self.book.to_report(now)
+        if still:
             node.get_logger().warning(
-                f"step {self.step}: no command from {', '.join(node.names[j] for j in late)} "
-                f"within {self.book.step_timeout:g} s: stopped for this step, not waited for until it answers")
-            self._advance()
-            return
-        if self.book.complete:  # every agent absent: nobody's answer will advance the step
-            self._advance()  # (each new step's odometry still goes to all, so they can return)
-            return
+                f"step {self.step}: waiting {now - self.book.opened_at:.0f} s for the command of "
+                f"{', '.join(node.names[j] for j in still)} (agent alive: its cmd_vel publisher is on the graph; "
+                f"at most {self.book.alive_wait * self.book.step_timeout:g} s)")
         resend = self.book.to_resend(now)
         if resend:  # the whole step again: a late agent may wait for another robot's pose too
             stamp = self._stamp()
@@ -358,11 +384,17 @@ class LockstepDriver:
         self.node.publish_target(step_time(self.step, self.control_rate), stamp)
         self.node.publish_odom(range(self.node.n), stamp)
 
+    def alive(self) -> set[int]:
+        """The robots whose agent is alive: their ``cmd_vel`` has a publisher on the ROS graph
+        (a killed process's stays there until its DDS participant's lease ends)."""
+        return {j for j, sub in enumerate(self.node.cmd_subs) if sub.get_publisher_count() > 0}
+
     def _advance(self) -> None:
         fleet = self.node.fleet
         for j, answered in enumerate(self.book.answered):
             if not answered:
                 fleet.stop(j)
+        self.book.close(self.step)
         fleet.advance_period()
         self.step += 1
         fleet.t = self.step * self.control_period
@@ -385,6 +417,7 @@ class RealtimeDriver:
         self.cmd_rx = np.full(node.n, -math.inf)  # monotonic time of each robot's last command
         self.timed_out = np.zeros(node.n, dtype=bool)  # stopped by cmd_timeout since its last command
         self.timeouts = np.zeros(node.n, dtype=int)  # how often each robot was stopped so
+        self.stall = StallWatch()  # when every driven robot was stopped so at once
         self._last_tick = None
         self._next_odom_t = None  # simulated time (s) at or after which the next odometry goes out
         self.timer = node.create_timer(node.fleet.dt, self._tick)
@@ -420,6 +453,9 @@ class RealtimeDriver:
         changed = stale != self.timed_out
         if changed.any():
             self._log_timeouts(stale, changed, now)
+            if self.stall.update(fleet.t, stale, np.isfinite(self.cmd_rx)):
+                node.get_logger().error(f"t = {fleet.t:.2f} s: every robot stopped by cmd_timeout at once "
+                                        "(a stall: no agent is in control; the machine is overloaded?)")
         fleet.advance(dt)
         if self._next_odom_t is None or fleet.t >= self._next_odom_t - 1e-9:
             # the next one is due one period after this one was due, not after this tick (which

@@ -99,3 +99,55 @@ def test_neighbour_book_realtime_drops_a_source_whose_poses_stop():
     one, two = NeighbourBook(["b"], 0.5, shared), NeighbourBook(["b", "c"], 0.5, shared)
     one.put("b", 5, "pose", now=0.0)
     assert two.value("b") == "pose" and set(shared) == {"b", "c"}
+
+
+def test_a_step_waits_for_an_alive_agent_past_step_timeout_naming_it_then_gives_up():
+    """An agent whose cmd_vel publisher is alive is waited for (named every step_timeout)
+    up to alive_wait step_timeouts; one that is not alive is given up on after one."""
+    book = StepBook(3, step_timeout=1.0, resend_after=10.0, alive_wait=4)
+    book.begin(0.0)
+    book.answer(0)
+    assert book.overdue(0.9, alive={1}) == [] and book.to_report(0.9) == []
+    assert book.overdue(1.1, alive={1}) == [2]  # 2 is not alive: absent
+    assert not book.complete and book.waiting() == [1]
+    assert book.to_report(1.1) == [1] and book.to_report(1.5) == []  # named once a step_timeout
+    assert book.to_report(2.2) == [1]
+    assert book.overdue(3.9, alive={1}) == []  # still within 4 step_timeouts
+    assert book.overdue(4.1, alive={1}) == [1] and book.complete and book.absent == {1, 2}
+
+
+def test_steps_taken_without_a_command_are_noted_per_robot_as_ranges():
+    from formation_ros.core.lockstep import describe_missed, missed_of_rows, missed_rows
+
+    book = StepBook(3, step_timeout=0.5)
+    for step in range(8):
+        book.begin(float(step))
+        book.answer(0)
+        if step not in (2, 3, 4, 6):
+            book.answer(1)
+        if step != 7:
+            book.answer(2)
+        book.close(step)
+    assert book.missed == [[], [[2, 4], [6, 6]], [[7, 7]]]
+    names = ["robot_0", "robot_1", "robot_2"]
+    assert describe_missed(names, book.missed) == "robot_1 steps 2-4, 6 (4), robot_2 step 7 (1)"
+    assert describe_missed(names, [[], [], []]) == ""
+    rows = missed_rows(book.missed)
+    assert rows == [[1, 2, 4], [1, 6, 6], [2, 7, 7]]
+    assert missed_of_rows(np.array(rows), 3) == book.missed
+    assert missed_of_rows(np.zeros((0, 3), dtype=int), 2) == [[], []]
+
+
+def test_a_stall_is_every_driven_robot_stopped_at_once_and_counted_once():
+    from formation_ros.core.lockstep import StallWatch
+
+    watch = StallWatch()
+    driven = [True, True, False]  # the third robot's agent never commanded it
+    assert not watch.update(1.0, [True, False, True], driven)  # one robot late: a timeout, not a stall
+    assert watch.update(2.0, [True, True, True], driven)  # both driven ones at once
+    assert not watch.update(2.1, [True, True, True], driven)  # the same stall
+    assert not watch.update(3.0, [False, True, True], driven)
+    assert watch.update(4.0, [True, True, True], driven)
+    assert watch.stalls == [2.0, 4.0]
+    lone = StallWatch()
+    assert not lone.update(1.0, [True], [True]) and lone.stalls == []  # one robot: its timeouts only

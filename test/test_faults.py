@@ -219,3 +219,76 @@ def test_agent_killed_and_restarted_its_robot_stops_then_converges(ros, tmp_path
                 p.wait(20)
             except subprocess.TimeoutExpired:
                 os.killpg(p.pid, signal.SIGKILL)
+
+
+@pytest.mark.processes
+@pytest.mark.realtime
+def test_a_restarted_simulator_resumes_from_the_robots_last_poses(ros, tmp_path, shm_clean):
+    """The simulator process SIGKILLed while the agents drive, a new one started: it takes
+    each robot's last pose from its agent's latched ``pose`` and its first odometry is
+    where the robots were (not initial_poses), said in one line; the agents drive on."""
+    from geometry_msgs.msg import PoseStamped
+    from helpers import realtime_scenario
+
+    from formation_ros.core.unicycle import quaternion_to_yaw
+    from formation_ros.nodes.interfaces import LATCHED_QOS
+
+    sc = realtime_scenario(duration=60.0)
+    path = tmp_path / "two.yaml"
+    path.write_text(sc.text)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros.context.get_domain_id()),
+               PYTHONWARNINGS="ignore::DeprecationWarning")
+    base = ["--ros-args", "--params-file", str(path)]
+    seen = {"a": [], "b": []}
+    probe = ros.probe()
+    for r in seen:
+        probe.create_subscription(Odometry, f"/{r}/odom", lambda m, r=r: seen[r].append(
+            (m.pose.pose.position.x, m.pose.pose.position.y, m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec)),
+            QOS)
+
+    def start(name, *args, ns=None):
+        return subprocess.Popen(executable(name) + base + list(args) + (["-r", f"__ns:=/{ns}"] if ns else []),
+                                env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                                start_new_session=True)
+
+    procs = [start("agent", ns="a"), start("agent", ns="b"), start("simulator")]
+    try:
+        wait_for(ros.executor, lambda: seen["b"] and seen["a"] and seen["a"][-1][0] < 2.2, timeout=90,
+                 what="robot a driving")
+        procs[2].kill()
+        procs[2].communicate(timeout=10)
+        last = {}  # each agent's last pose (latched), as the robot's position
+        for r in seen:
+            probe.create_subscription(PoseStamped, f"/{r}/pose", lambda m, r=r: last.__setitem__(r, (
+                m.pose.position.x - 0.05 * math.cos(quaternion_to_yaw(0.0, 0.0, m.pose.orientation.z,
+                                                                      m.pose.orientation.w)),
+                m.pose.position.y - 0.05 * math.sin(quaternion_to_yaw(0.0, 0.0, m.pose.orientation.z,
+                                                                      m.pose.orientation.w)))), LATCHED_QOS)
+        wait_for(ros.executor, lambda: len(last) == 2, timeout=30, what="the agents' latched last poses")
+        restarted = time.time()  # the new simulator's odometry is stamped after this
+
+        def new(r):
+            return [p[:2] for p in seen[r] if p[2] > restarted]
+
+        procs[2] = start("simulator")
+        wait_for(ros.executor, lambda: all(new(r) for r in seen), timeout=90, what="odometry of the new simulator")
+        for r, start_pose in (("a", (2.5, 0.2)), ("b", (2.5, -0.3))):
+            first = new(r)[0]
+            assert math.dist(first, last[r]) < 0.02, (r, first, last[r])  # where it was, give or take a tick
+            assert math.dist(first, start_pose) > 0.2  # not teleported back to its start
+        wait_for(ros.executor, lambda: all(abs(math.hypot(*new(r)[-1]) - 0.5) < 0.06 for r in seen), timeout=60,
+                 what="the robots on the circle, driven on the new simulator")
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGTERM)
+        outs = []
+        for p in procs:
+            try:
+                outs.append(p.communicate(timeout=20)[1])
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                outs.append("")
+    said = [x for x in outs[2].splitlines() if "resumed" in x]
+    assert len(said) == 1 and "resumed a, b from their agents' last poses (a restarted simulator)" in said[0], outs[2]
+    assert "a: commands again: driving" in outs[2] and "b: commands again: driving" in outs[2]

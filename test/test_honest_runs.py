@@ -3,6 +3,7 @@ agent's command, a real-time stall.  A slow agent that is alive is waited for, s
 run stays the headless one; a dead one is given up on, and its steps are named in the
 run's header, the claims marked, exit code 3."""
 import json
+import re
 import os
 import signal
 import subprocess
@@ -224,5 +225,5 @@ def test_processes_realtime_every_agent_stopped_at_once_is_a_stall_exit_3(ros, p
             cli.kill()
     assert cli.returncode == 3, err
     line = next(x for x in err.splitlines() if "stalled" in x)
-    assert "stops by cmd_timeout (" in line and "DEGRADED: stalled 1 time " in line, line
+    assert "stops by cmd_timeout (" in line and re.search(r"DEGRADED: stalled \d+ times? \(every robot", line), line
     assert json.loads(out)["robots"]

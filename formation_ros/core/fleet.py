@@ -56,6 +56,12 @@ class Fleet:
         self._odom_stamps: list[int] = []
         self._odom_poses: list[np.ndarray] = []
 
+    def place(self, i: int, pose) -> None:
+        """Put robot ``i`` at ``pose`` ``(x, y, theta)`` before the run moves anything (the
+        first logged sample moves with it)."""
+        self.poses[i] = pose
+        self._hist[0] = self.poses.copy()
+
     def command(self, i: int, v: float, w: float) -> bool:
         """Hold ``(v, w)`` for robot ``i``, clamped to the robots' limits; True (and
         counted) when it was beyond them."""

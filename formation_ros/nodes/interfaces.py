@@ -50,13 +50,17 @@ __all__ = [
 
 def topic_qos(values, topic: str, role: str) -> QoSProfile:
     """The QoS of ``topic`` (odom, cmd_vel, pose, world_pose) for a ``role`` ("pub" or
-    "sub") from a node's validated values (``qos.<topic>.*`` and ``mode``)."""
+    "sub") from a node's validated values (``qos.<topic>.*`` and ``mode``).  The agent's
+    ``pose`` is published transient local: a restarted simulator gets each robot's last
+    pose from it (and resumes there); volatile subscribers match it as well."""
     reliability = values[f"qos.{topic}.reliability"]
     if reliability == "auto":
         reliable = role == "pub" or values.get("mode", "realtime") == "lockstep"
         reliability = "reliable" if reliable else "best_effort"
     policy = ReliabilityPolicy.RELIABLE if reliability == "reliable" else ReliabilityPolicy.BEST_EFFORT
-    return QoSProfile(depth=values[f"qos.{topic}.depth"], reliability=policy)
+    latched = topic == "pose" and role == "pub"
+    return QoSProfile(depth=values[f"qos.{topic}.depth"], reliability=policy,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
 
 def cmd_vel_class(kind: str):

@@ -46,16 +46,17 @@ from rosgraph_msgs.msg import Clock
 from ..core.fleet import Fleet, log_bytes
 from ..core.lockstep import StallWatch, StartGate, StepBook, describe_missed, missed_rows
 from ..core.memory import check_fits
+from ..core.plausible import world_bound
 from ..core.schema import (
     SIMULATOR_NODE_PARAMS, ScenarioError, cmd_timeout_of, motion_of, path_problem, substeps_of, target_topics,
 )
 from ..core.simulation import step_time
-from ..core.unicycle import yaw_to_quaternion
+from ..core.unicycle import planar_pose, yaw_to_quaternion
 from .cdr import odometry_bytes, twist_command_cdr
 from .graph import PublisherWatch
 from .interfaces import (
     CLOCK_QOS, CLOCK_TOPIC, LATCHED_QOS, READY_TOPIC, TARGET_QOS, cmd_topic, cmd_vel_class, odom_topic,
-    seconds_stamp, stamp_ns, topic_qos,
+    pose_topic, seconds_stamp, stamp_ns, topic_qos,
 )
 from .params import load_parameters
 from .process import quiet_at_shutdown
@@ -65,6 +66,9 @@ __all__ = ["SimulatorNode", "LockstepDriver", "RealtimeDriver", "main", "SIM_KEY
 SIM_KEYS = SIMULATOR_NODE_PARAMS
 #: Real time: odometry periods a late timer may make up for, one message per tick.
 CATCH_UP = 5
+#: Seconds the start waits, once an agent's ``pose`` is matched, for its latched last pose
+#: (measured: it followed the match within 80 ms in real time, 220 ms in lock-step here).
+RESUME_WAIT = 0.5
 
 
 class SimulatorNode(Node):
@@ -103,6 +107,17 @@ class SimulatorNode(Node):
         self.cpu_started = self.cpu_finished = None  # CPU time of the spinning thread (benchmarks)
         self.gate = StartGate(time.monotonic(), v["step_timeout"])
         self._robot_log = [self.get_logger().get_child(r) for r in self.names]
+        # a restarted simulator resumes where the robots are: each agent's latched last pose
+        self.resumed: list[str] = []  # robots started from it, not from initial_poses
+        self._last_poses: dict[int, tuple[float, float, float]] = {}
+        self._pose_matched_at: list[float | None] = [None] * self.n
+        self._offset = v["control_point_offset"]
+        self._bound = world_bound([*(v[f"initial_poses.{r}"] for r in self.names), v["target"],
+                                   *zip(v["obstacles.x"], v["obstacles.y"], v["obstacles.radius"])],
+                                  v["v_max"] * v["duration"])
+        self._pose_subs = [self.create_subscription(PoseStamped, pose_topic(r),
+                                                    lambda m, i=i: self._on_last_pose(i, m), LATCHED_QOS)
+                           for i, r in enumerate(self.names)]
         if self.hold:
             from std_msgs.msg import String
 
@@ -122,11 +137,11 @@ class SimulatorNode(Node):
         self.target0 = v["target"]
         self.target_pubs = []
         if self.motion.moving:
-            pose_topic, twist_topic = target_topics(v)
+            target_pose, twist_topic = target_topics(v)
             self._target_msgs = (PoseStamped(), TwistStamped())
             for m in self._target_msgs:
                 m.header.frame_id = "odom"
-            self.target_pubs = [self.create_publisher(PoseStamped, pose_topic, TARGET_QOS)]
+            self.target_pubs = [self.create_publisher(PoseStamped, target_pose, TARGET_QOS)]
             if twist_topic:
                 self.target_pubs.append(self.create_publisher(TwistStamped, twist_topic, TARGET_QOS))
         if self.mode == "lockstep":
@@ -181,6 +196,50 @@ class SimulatorNode(Node):
                 once=True)
         self.driver.on_command(i)
 
+    # -- a restart ---------------------------------------------------------------------
+    def _on_last_pose(self, i: int, msg: PoseStamped) -> None:
+        """Before the start: robot ``i``'s agent's last pose (its control point and
+        heading, in this simulator's ``odom`` frame), kept when it is finite, in that frame
+        and inside the world bound of the scenario."""
+        got = planar_pose(msg.pose)
+        if self.gate.started or got is None or msg.header.frame_id != "odom":
+            return
+        qx, qy, th = got
+        x, y = qx - self._offset * math.cos(th), qy - self._offset * math.sin(th)
+        if self._bound.contains(x, y):
+            self._last_poses[i] = (x, y, th)
+
+    def _poses_pending(self, now: float) -> bool:
+        """Whether a robot's latched last pose may still come: its agent's ``pose`` is not
+        matched yet, or was matched less than :data:`RESUME_WAIT` s ago without a sample."""
+        pending = False
+        for i, sub in enumerate(self._pose_subs):
+            if i in self._last_poses:
+                continue
+            if sub.get_publisher_count() < 1:
+                pending = True
+            elif self._pose_matched_at[i] is None:
+                self._pose_matched_at[i] = now
+                pending = True
+            elif now - self._pose_matched_at[i] < RESUME_WAIT:
+                pending = True
+        return pending
+
+    def _resume(self) -> None:
+        """At the start: robots whose agent has a last pose start there (the agents ran on
+        while a simulator was restarted: a real robot does not teleport), said in one line."""
+        for sub in self._pose_subs:
+            self.destroy_subscription(sub)
+        self._pose_subs = []
+        for i, pose in sorted(self._last_poses.items()):
+            self.fleet.place(i, pose)
+            self.resumed.append(self.names[i])
+        if self.resumed:
+            fresh = [r for r in self.names if r not in self.resumed]
+            self.get_logger().warning(
+                f"resumed {', '.join(self.resumed)} from their agents' last poses (a restarted simulator)"
+                + (f"; {', '.join(fresh)} at initial_poses (no last pose)" if fresh else ""))
+
     # -- start gating ------------------------------------------------------------------
     def _on_recorder_ready(self, msg) -> None:
         if self.hold:
@@ -201,6 +260,8 @@ class SimulatorNode(Node):
         if self.gate.started:
             return True
         missing = self.unmatched_robots()
+        if not missing and self._poses_pending(now) and now - self.gate.created < self.gate.timeout:
+            return False  # an agent's latched last pose may still come (within step_timeout)
         ok, warnings = self.gate.check(now, missing, self.hold)
         if ok and missing and not self.allow_missing_agents:
             self.failed = (f"agents for {', '.join(missing)} not matched within step_timeout "
@@ -212,6 +273,7 @@ class SimulatorNode(Node):
         for w in warnings:
             self.get_logger().warning(w)
         if ok:
+            self._resume()
             self.hold = False
             self.publisher_watch.check()  # who else is there at the start (and each second on)
             self.cpu_started = time.thread_time()

@@ -227,3 +227,34 @@ def test_processes_realtime_every_agent_stopped_at_once_is_a_stall_exit_3(ros, p
     line = next(x for x in err.splitlines() if "stalled" in x)
     assert "stops by cmd_timeout (" in line and re.search(r"DEGRADED: stalled \d+ times? \(every robot", line), line
     assert json.loads(out)["robots"]
+
+
+@pytest.mark.parametrize("x,frame,resumed", [(1.0, "odom", True), (1e300, "odom", False), (float("nan"), "odom", False),
+                                             (1.0, "map", False)])
+def test_a_new_simulator_takes_only_a_plausible_latched_last_pose(ros, x, frame, resumed):
+    """A latched pose on /a/pose before the simulator starts: taken when finite, in odom
+    and inside the world bound (robot a starts there, control point minus the offset);
+    otherwise ignored, and a starts at initial_poses."""
+    import math
+
+    from geometry_msgs.msg import PoseStamped
+    from helpers import AGENT_PARAMS, params
+
+    from formation_ros.nodes.interfaces import LATCHED_QOS
+    from formation_ros.nodes.simulator import SimulatorNode
+
+    pub = ros.probe().create_publisher(PoseStamped, "/a/pose", LATCHED_QOS)
+    msg = PoseStamped()
+    msg.header.frame_id = frame
+    msg.pose.position.x, msg.pose.position.y = x, 0.5
+    msg.pose.orientation.w = 1.0  # heading 0: the robot is 0.05 m behind its control point
+    pub.publish(msg)
+    sim = ros.add(SimulatorNode(context=ros.context, parameter_overrides=params(
+        **AGENT_PARAMS, robots=["a", "b"], mode="lockstep", duration=0.1, control_rate=50.0,
+        step_timeout=1.0, allow_missing_agents=True,
+        **{"initial_poses.a": [2.0, 0.5, math.pi], "initial_poses.b": [2.0, -0.5, math.pi]})))
+    wait_for(ros.executor, lambda: sim.started, timeout=20, what="the simulator's start")
+    assert sim.resumed == (["a"] if resumed else [])
+    start = sim.trajectory()[1][0]
+    assert start[0].tolist() == ([1.0 - 0.05, 0.5, 0.0] if resumed else [2.0, 0.5, math.pi])
+    assert start[1].tolist() == [2.0, -0.5, math.pi]

@@ -107,13 +107,13 @@ def test_a_step_waits_for_an_alive_agent_past_step_timeout_naming_it_then_gives_
     book = StepBook(3, step_timeout=1.0, resend_after=10.0, alive_wait=4)
     book.begin(0.0)
     book.answer(0)
-    assert book.overdue(0.9, alive={1}) == [] and book.to_report(0.9) == []
-    assert book.overdue(1.1, alive={1}) == [2]  # 2 is not alive: absent
+    assert book.overdue(0.9, alive=lambda: {1}) == [] and book.to_report(0.9) == []
+    assert book.overdue(1.1, alive=lambda: {1}) == [2]  # 2 is not alive: absent
     assert not book.complete and book.waiting() == [1]
     assert book.to_report(1.1) == [1] and book.to_report(1.5) == []  # named once a step_timeout
     assert book.to_report(2.2) == [1]
-    assert book.overdue(3.9, alive={1}) == []  # still within 4 step_timeouts
-    assert book.overdue(4.1, alive={1}) == [1] and book.complete and book.absent == {1, 2}
+    assert book.overdue(3.9, alive=lambda: {1}) == []  # still within 4 step_timeouts
+    assert book.overdue(4.1, alive=lambda: {1}) == [1] and book.complete and book.absent == {1, 2}
 
 
 def test_steps_taken_without_a_command_are_noted_per_robot_as_ranges():

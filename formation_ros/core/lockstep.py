@@ -72,14 +72,17 @@ class StepBook:
         """Robots awaited this step that have not answered."""
         return [j for j in range(self.n) if not self.answered[j] and j not in self.absent]
 
-    def overdue(self, now: float, alive=()) -> list[int]:
+    def overdue(self, now: float, alive=frozenset) -> list[int]:
         """The awaited robots given up on now (the caller stops them for this step): silent
-        ``step_timeout`` after the step opened and not in ``alive`` (robots whose agent is
-        alive), or silent ``alive_wait`` times that long.  They are now absent."""
+        ``step_timeout`` after the step opened and not in ``alive()`` (the robots whose
+        agent is alive; asked only then), or silent ``alive_wait`` times that long.  They
+        are now absent."""
         elapsed = now - self.opened_at
-        if elapsed <= self.step_timeout:
+        waiting = self.waiting() if elapsed > self.step_timeout else []
+        if not waiting:
             return []
-        late = [j for j in self.waiting() if j not in alive or elapsed > self.alive_wait * self.step_timeout]
+        living = alive() if elapsed <= self.alive_wait * self.step_timeout else ()
+        late = [j for j in waiting if j not in living]
         self.absent.update(late)
         self.pending -= len(late)
         return late

@@ -13,7 +13,12 @@ this node is the plumbing around it, with one driver per mode:
 - ``lockstep`` (:class:`LockstepDriver`): simulated time.  Each step publishes ``/clock``
   and every robot's odometry, waits for one command from every agent, then advances one
   control period.  The trajectory is then the same on any machine at any load.  Who
-  answered and who is absent is the pure :class:`~formation_ros.core.lockstep.StepBook`.
+  answered and who is absent is the pure :class:`~formation_ros.core.lockstep.StepBook`:
+  an agent late by ``step_timeout`` is waited for while alive (its ``cmd_vel`` publisher
+  on the graph), named every ``step_timeout``, at most ``ALIVE_WAIT`` times as long;
+  a step taken without a robot's command is counted (``missed_steps``: the run is then
+  not lock-step).  Real time counts the stops by ``cmd_timeout`` (``timeouts``) and the
+  moments every driven robot is stopped at once (``stalls``).
 
 A moving target (the scenario's ``target_motion``) is part of the simulated world: the
 node publishes its pose (geometry_msgs/PoseStamped) and velocity
@@ -21,7 +26,10 @@ node publishes its pose (geometry_msgs/PoseStamped) and velocity
 ``target_*_topic`` parameters), in lock-step once per step before the odometry (stamped
 like it, at ``C(k / control_rate)``), in real time with each odometry.
 
-Both start once every agent is matched (:class:`~formation_ros.core.lockstep.StartGate`).
+Both start once every agent is matched (:class:`~formation_ros.core.lockstep.StartGate`),
+from the robots' last poses when the agents have them (their latched ``pose``: a
+restarted simulator resumes where the robots are, said in one line), else from
+``initial_poses``.
 A command with a NaN or infinite field is dropped and counted (a warning once per robot,
 the counts at shutdown); a finite command beyond the robot's own limits (``v_max``,
 ``w_max`` of its section, by default the law's) is clamped to them and counted, as a
@@ -418,7 +426,7 @@ class LockstepDriver:
             if node.try_start(now):
                 self._publish_step()
             return
-        late = self.book.overdue(now, self.alive())
+        late = self.book.overdue(now, self.alive)
         if late:
             node.get_logger().error(
                 f"step {self.step}: no command from {', '.join(node.names[j] for j in late)} within "

@@ -24,10 +24,10 @@ from test_faults import parse_with_step_timeout
 
 
 def test_a_slow_agent_that_is_alive_is_waited_for_and_the_run_is_the_headless_one(paper, domain_id):
-    """robot_1's agent answers step 10 five step_timeouts late (its node alive all along):
+    """robot_1's agent answers step 10 four step_timeouts late (its node alive all along):
     the simulator waits on that step, names nobody as given up, and the trajectory is the
     headless one to 1e-9 m."""
-    sc = parse_with_step_timeout(paper.with_values(duration=0.6), 0.3)
+    sc = parse_with_step_timeout(paper.with_values(duration=0.6), 0.5)
     seen = {}
 
     def slow_agent(sim, agents, ctx, ex):
@@ -46,7 +46,7 @@ def test_a_slow_agent_that_is_alive_is_waited_for_and_the_run_is_the_headless_on
                 seen["fired_at"] = sim.driver.step  # the simulator did not go on meanwhile
                 original(pose)
 
-            timer = agent.create_timer(1.5, fire, clock=Clock(clock_type=ClockType.STEADY_TIME))
+            timer = agent.create_timer(2.0, fire, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
         agent.publish_command = late
 
@@ -63,7 +63,7 @@ def test_a_silent_agent_makes_every_step_named_and_the_run_not_lockstep(paper, d
     first step waits 12 step_timeouts for it; gone (no publisher: allow_missing_agents),
     one.  Either way every step is taken without it, in RunResult; the header names the
     range, every claim is marked not lock-step, the run is degraded."""
-    sc = parse_with_step_timeout(paper.with_values(duration=0.4), 0.3)
+    sc = parse_with_step_timeout(paper.with_values(duration=0.4), 0.5)
 
     def silence(sim, agents, ctx, ex):
         agents[1].publish_command = lambda pose=None: None
@@ -74,7 +74,7 @@ def test_a_silent_agent_makes_every_step_named_and_the_run_not_lockstep(paper, d
     res = run_in_process(sc, RunOptions("lockstep", domain=domain_id, allow_missing_agents=not alive),
                          on_nodes=silence)
     wall = time.monotonic() - t0
-    assert wall > 12 * 0.3 if alive else wall < 12 * 0.3
+    assert wall > 12 * 0.5 if alive else wall < 12 * 0.5
     assert res.missed_steps == [[], [[0, 19]], [], [], [], []] and not res.lockstep
     report = score_poses(res.odom_times, res.odom_poses, res.names, sc)
     text, degraded = _not_as_said(res, report)
@@ -149,17 +149,17 @@ class _Watch:
 def test_processes_lockstep_waits_for_a_stopped_agent_and_equals_headless(ros, paper, tmp_path, domain_id,
                                                                           shm_clean):
     """run --processes, lock-step: robot_0's agent process is SIGSTOPped mid-run (alive, on
-    the graph, silent: a loaded machine) until /clock has stood still for three
-    step_timeouts, then resumed: the simulator waited for it, exit code 0, the trajectory
-    is the headless one."""
-    path = _scenario(tmp_path, paper, 4.0, 1.0)
+    the graph, silent: a loaded machine) until /clock has stood still for 7 s (past
+    step_timeout, 5 s, which also bounds the start), then resumed: the simulator waited
+    for it, exit code 0, the trajectory is the headless one."""
+    path = _scenario(tmp_path, paper, 4.0, 5.0)
     watch = _Watch(ros, [])
     cli = _cli([path, "--processes", "--mode", "lockstep", "--json", "-q"], domain_id)
     try:
         (pid,) = _agent_pids(cli, ["robot_0"])
         watch.until(lambda: watch.t > 1.0, "the run to pass t = 1 s")
         os.kill(pid, signal.SIGSTOP)
-        watch.until(lambda: time.monotonic() - watch.moved_at > 3.0, "/clock to stand still for 3 s")
+        watch.until(lambda: time.monotonic() - watch.moved_at > 7.0, "/clock to stand still for 7 s")
         os.kill(pid, signal.SIGCONT)
         out, err = cli.communicate(timeout=300)
     finally:
@@ -178,9 +178,9 @@ def test_processes_lockstep_waits_for_a_stopped_agent_and_equals_headless(ros, p
 def test_processes_lockstep_with_a_killed_agent_names_its_steps_and_exits_3(ros, paper, tmp_path, domain_id,
                                                                             shm_clean):
     """run --processes, lock-step: robot_0's agent is SIGKILLed mid-run; the simulator
-    goes on without it once it is off the graph (or after 12 step_timeouts); exit code 3,
+    goes on without it once it is off the graph (about 20 s; at most 12 step_timeouts); exit 3,
     the stderr line names robot_0's steps up to the last, every claim is marked."""
-    path = _scenario(tmp_path, paper, 20.0, 1.0, trajectory=False)
+    path = _scenario(tmp_path, paper, 20.0, 5.0, trajectory=False)
     watch = _Watch(ros, [])
     cli = _cli([path, "--processes", "--mode", "lockstep", "--json", "-q"], domain_id)
     try:

@@ -12,7 +12,7 @@ import time
 import pytest
 
 __all__ = ["wait_for", "spin_for", "poll", "params", "odom_msg", "realtime_scenario", "AGENT_PARAMS",
-           "alive", "children_of", "process_with"]
+           "alive", "children_of", "process_with", "parse_with_step_timeout"]
 
 #: The paper's law for a probe-driven agent (target at the origin, one obstacle).
 AGENT_PARAMS = dict(target=[0.0, 0.0], circle_radius=0.1, **{"obstacles.x": [1.2], "obstacles.y": [0.0],
@@ -87,6 +87,18 @@ def realtime_scenario(duration=5.0):
         "simulator": {"ros__parameters": {"initial_poses": {
             "a": [2.5, 0.2, math.pi], "b": [2.5, -0.3, math.pi]}}},
     })
+
+
+def parse_with_step_timeout(sc, step_timeout):
+    """``sc`` (a parsed scenario) with the simulator's ``step_timeout`` set."""
+    import yaml
+
+    from formation_ros.core.scenario import parse_scenario
+
+    doc = yaml.safe_load(sc.text)
+    doc["simulator"]["ros__parameters"]["step_timeout"] = step_timeout
+    doc["/**"]["ros__parameters"]["duration"] = sc.duration
+    return parse_scenario(doc, path=sc.path)
 
 
 def alive(pid):

@@ -11,7 +11,7 @@ import time
 import numpy as np
 import pytest
 from geometry_msgs.msg import Twist
-from helpers import params, poll, process_with, wait_for
+from helpers import params, parse_with_step_timeout, poll, process_with, wait_for
 from nav_msgs.msg import Odometry
 
 from formation_ros.core.metrics import score_poses
@@ -81,17 +81,6 @@ def test_missing_agents_at_start_are_an_error_unless_allowed(paper, domain_id):
     with pytest.raises(RunError) as info:
         run_in_process(sc2, RunOptions("lockstep", domain=domain_id), on_nodes=drop_agents)
     assert "agents for robot_0, robot_1" in str(info.value) and "allow_missing_agents" in str(info.value)
-
-
-def parse_with_step_timeout(sc, step_timeout):
-    import yaml
-
-    from formation_ros.core.scenario import parse_scenario
-
-    doc = yaml.safe_load(sc.text)
-    doc["simulator"]["ros__parameters"]["step_timeout"] = step_timeout
-    doc["/**"]["ros__parameters"]["duration"] = sc.duration
-    return parse_scenario(doc, path=sc.path)
 
 
 def _kill_once_robot_2_moves(ros, paper_path, domain_id, args, victim, what, before_kill=None):

@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 import pytest
-from helpers import poll, process_with, wait_for
+from helpers import parse_with_step_timeout, poll, process_with, wait_for
 from rclpy.clock import Clock, ClockType
 
 from formation_ros.cli import _not_as_said
@@ -20,7 +20,6 @@ from formation_ros.core.metrics import score_poses
 from formation_ros.core.simulation import simulate
 from formation_ros.runner import RunOptions, RunResult, run_in_process
 
-from test_faults import parse_with_step_timeout
 
 
 def test_a_slow_agent_that_is_alive_is_waited_for_and_the_run_is_the_headless_one(paper, domain_id):
@@ -192,7 +191,8 @@ def test_processes_lockstep_with_a_killed_agent_names_its_steps_and_exits_3(ros,
         if cli.poll() is None:
             cli.kill()
     assert cli.returncode == 3, err
-    line = next(x for x in err.splitlines() if "not lock-step" in x)
+    assert "no command from robot_0 within " in err  # the simulator's error when it gave up
+    line = next(x for x in err.splitlines() if x.startswith("formation-ros: warning: DEGRADED: not lock-step"))
     assert "robot_0 steps " in line and "-999 (" in line, line  # from its death to the last step
     assert "the agent process of robot_0 exited during the run" in err and "Traceback" not in err
     rep = json.loads(out)

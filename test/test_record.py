@@ -62,7 +62,9 @@ def test_file_is_ros2_mcap_with_schemas_qos_and_scenario(recorded, paper, paper_
             assert ch.message_encoding == "cdr"
             qos = yaml.safe_load(ch.metadata["offered_qos_profiles"])
             assert isinstance(qos, list) and qos[0]["reliability"] == "reliable"
-            assert qos[0]["durability"] == "volatile" and set(qos[0]["deadline"]) == {"sec", "nsec"}
+            latched = t == "pose"  # the agent's last pose is latched: a restarted simulator resumes there
+            assert qos[0]["durability"] == ("transient_local" if latched else "volatile")
+            assert set(qos[0]["deadline"]) == {"sec", "nsec"}
             assert ch.metadata["topic_type_hash"].startswith("RIHS01_") and "topic_type" not in ch.metadata
     scen = [a for a in attachments if a.name == "scenario.yaml"]
     assert len(scen) == 1 and scen[0].data.decode() == paper_path.read_text()

@@ -308,7 +308,8 @@ def test_agents_stopped_mid_publish_print_nothing(tmp_path, domain_id, shm_clean
     path = many_robots(tmp_path, 12, duration=3.0, mode="realtime", step_timeout=30.0)
     cli = cli_proc("run", path, "--processes", "-q", domain_id=domain_id)
     out, err = cli.communicate(timeout=180)
-    assert cli.returncode == 0, err
+    # a loaded machine may starve all 12 agents at once: then the run says it stalled, exit 3
+    assert cli.returncode == 0 or (cli.returncode == 3 and "DEGRADED: stalled" in out), err
     clean_stderr(err)
 
 

@@ -20,6 +20,7 @@ output path that cannot be written.  SIGINT and SIGTERM end a run in either layo
 from __future__ import annotations
 
 import contextlib
+import copy
 import json
 import os
 import shutil
@@ -36,6 +37,7 @@ import numpy as np
 
 from .core.fleet import log_bytes
 from .core.law import control_point
+from .core.lockstep import missed_of_rows
 from .core.memory import check_fits
 from .core.plausible import WorldBound, world_bound
 from .core.scenario import Scenario
@@ -97,7 +99,11 @@ class RunResult:
     (non-finite or implausible) by the agents (``None`` for an agent whose count is unknown: its process was killed),
     the nodes that died during the run (``lost_nodes``: the run went on without them), and
     the robot topics another node than the formation's published on (``foreign``:
-    ``"<topic>: <nodes>"``, what the simulator's PublisherWatch saw)."""
+    ``"<topic>: <nodes>"``, what the simulator's PublisherWatch saw).
+    ``missed_steps``: lock-step, per robot, the ``[first, last]`` ranges of steps the
+    simulator took without its command (any: the run is not lock-step); ``timeouts``: real
+    time, per robot, the stops by ``cmd_timeout``; ``stalls``: real time, the simulated
+    times (s) every driven robot was stopped by it at once."""
 
     times: np.ndarray
     poses: np.ndarray
@@ -111,6 +117,14 @@ class RunResult:
     agent_dropped: list = None
     lost_nodes: list = field(default_factory=list)  # died during the run: it went on without them
     foreign: list = field(default_factory=list)  # robot topics with a foreign source: not the formation's run
+    missed_steps: list = field(default_factory=list)
+    timeouts: np.ndarray = None
+    stalls: list = field(default_factory=list)
+
+    @property
+    def lockstep(self) -> bool:
+        """A lock-step run in which every step had every agent's command."""
+        return self.mode == "lockstep" and not any(len(r) for r in self.missed_steps)
 
     def control_points(self, d: float) -> np.ndarray:
         return control_point(self.poses, d)
@@ -451,7 +465,9 @@ def run_in_process(scenario: Scenario, options: RunOptions | None = None,
             odom_times, odom_poses = sim.odometry()
             return RunResult(times, poses, tuple(scenario.names), mode, sim.dropped.copy(),
                              time.monotonic() - t0, odom_times, odom_poses, sim.clamped.copy(),
-                             [a.dropped + sum(a.refused.values()) for a in agents], foreign=sim.publisher_watch.foreign)
+                             [a.dropped + sum(a.refused.values()) for a in agents], foreign=sim.publisher_watch.foreign,
+                             missed_steps=copy.deepcopy(sim.missed_steps),
+                             timeouts=sim.timeouts.copy(), stalls=list(sim.stalls))
         finally:
             for node in nodes:
                 node.destroy_node()
@@ -740,7 +756,9 @@ def run_processes(scenario: Scenario, options: RunOptions | None = None, log=Non
                     raise RunError(f"simulator.trajectory_file: cannot write {own} ({err_.strerror or err_})")
             result = RunResult(data["times"], data["poses"], tuple(scenario.names), mode, data["dropped"],
                                time.monotonic() - t0, data["odom_times"], data["odom_poses"], data["clamped"],
-                               lost_nodes=lost, foreign=data["foreign"].tolist())
+                               lost_nodes=lost, foreign=data["foreign"].tolist(),
+                               missed_steps=missed_of_rows(data["missed"], len(scenario.names)),
+                               timeouts=data["timeouts"], stalls=data["stalls"].tolist())
             _stop_all(started)  # the agents write their counters as they exit
             result.agent_dropped = _agent_counters(specs, stats)
             return result

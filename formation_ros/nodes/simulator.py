@@ -13,7 +13,12 @@ this node is the plumbing around it, with one driver per mode:
 - ``lockstep`` (:class:`LockstepDriver`): simulated time.  Each step publishes ``/clock``
   and every robot's odometry, waits for one command from every agent, then advances one
   control period.  The trajectory is then the same on any machine at any load.  Who
-  answered and who is absent is the pure :class:`~formation_ros.core.lockstep.StepBook`.
+  answered and who is absent is the pure :class:`~formation_ros.core.lockstep.StepBook`:
+  an agent late by ``step_timeout`` is waited for while alive (its ``cmd_vel`` publisher
+  on the graph), named every ``step_timeout``, at most ``ALIVE_WAIT`` times as long;
+  a step taken without a robot's command is counted (``missed_steps``: the run is then
+  not lock-step).  Real time counts the stops by ``cmd_timeout`` (``timeouts``) and the
+  moments every driven robot is stopped at once (``stalls``).
 
 A moving target (the scenario's ``target_motion``) is part of the simulated world: the
 node publishes its pose (geometry_msgs/PoseStamped) and velocity
@@ -21,7 +26,10 @@ node publishes its pose (geometry_msgs/PoseStamped) and velocity
 ``target_*_topic`` parameters), in lock-step once per step before the odometry (stamped
 like it, at ``C(k / control_rate)``), in real time with each odometry.
 
-Both start once every agent is matched (:class:`~formation_ros.core.lockstep.StartGate`).
+Both start once every agent is matched (:class:`~formation_ros.core.lockstep.StartGate`),
+from the robots' last poses when the agents have them (their latched ``pose``: a
+restarted simulator resumes where the robots are, said in one line), else from
+``initial_poses``.
 A command with a NaN or infinite field is dropped and counted (a warning once per robot,
 the counts at shutdown); a finite command beyond the robot's own limits (``v_max``,
 ``w_max`` of its section, by default the law's) is clamped to them and counted, as a
@@ -45,18 +53,19 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
 from ..core.fleet import Fleet, log_bytes
-from ..core.lockstep import StartGate, StepBook
+from ..core.lockstep import StallWatch, StartGate, StepBook, describe_missed, missed_rows
 from ..core.memory import check_fits
+from ..core.plausible import world_bound
 from ..core.schema import (
     SIMULATOR_NODE_PARAMS, ScenarioError, cmd_timeout_of, motion_of, path_problem, substeps_of, target_topics,
 )
 from ..core.simulation import step_time
-from ..core.unicycle import yaw_to_quaternion
+from ..core.unicycle import planar_pose, yaw_to_quaternion
 from .cdr import odometry_bytes, twist_command_cdr
 from .graph import PublisherWatch
 from .interfaces import (
     CLOCK_QOS, CLOCK_TOPIC, LATCHED_QOS, READY_TOPIC, TARGET_QOS, cmd_topic, cmd_vel_class, odom_topic,
-    seconds_stamp, stamp_ns, topic_qos,
+    pose_topic, seconds_stamp, stamp_ns, topic_qos,
 )
 from .params import load_parameters
 from .process import quiet_at_shutdown
@@ -66,6 +75,9 @@ __all__ = ["SimulatorNode", "LockstepDriver", "RealtimeDriver", "main", "SIM_KEY
 SIM_KEYS = SIMULATOR_NODE_PARAMS
 #: Real time: odometry periods a late timer may make up for, one message per tick.
 CATCH_UP = 5
+#: Seconds the start waits, once an agent's ``pose`` is matched, for its latched last pose
+#: (measured: it followed the match within 80 ms in real time, 220 ms in lock-step here).
+RESUME_WAIT = 0.5
 
 
 class SimulatorNode(Node):
@@ -104,6 +116,17 @@ class SimulatorNode(Node):
         self.cpu_started = self.cpu_finished = None  # CPU time of the spinning thread (benchmarks)
         self.gate = StartGate(time.monotonic(), v["step_timeout"])
         self._robot_log = [self.get_logger().get_child(r) for r in self.names]
+        # a restarted simulator resumes where the robots are: each agent's latched last pose
+        self.resumed: list[str] = []  # robots started from it, not from initial_poses
+        self._last_poses: dict[int, tuple[float, float, float]] = {}
+        self._pose_matched_at: list[float | None] = [None] * self.n
+        self._offset = v["control_point_offset"]
+        self._bound = world_bound([*(v[f"initial_poses.{r}"] for r in self.names), v["target"],
+                                   *zip(v["obstacles.x"], v["obstacles.y"], v["obstacles.radius"])],
+                                  v["v_max"] * v["duration"])
+        self._pose_subs = [self.create_subscription(PoseStamped, pose_topic(r),
+                                                    lambda m, i=i: self._on_last_pose(i, m), LATCHED_QOS)
+                           for i, r in enumerate(self.names)]
         if self.hold:
             from std_msgs.msg import String
 
@@ -123,11 +146,11 @@ class SimulatorNode(Node):
         self.target0 = v["target"]
         self.target_pubs = []
         if self.motion.moving:
-            pose_topic, twist_topic = target_topics(v)
+            target_pose, twist_topic = target_topics(v)
             self._target_msgs = (PoseStamped(), TwistStamped())
             for m in self._target_msgs:
                 m.header.frame_id = "odom"
-            self.target_pubs = [self.create_publisher(PoseStamped, pose_topic, TARGET_QOS)]
+            self.target_pubs = [self.create_publisher(PoseStamped, target_pose, TARGET_QOS)]
             if twist_topic:
                 self.target_pubs.append(self.create_publisher(TwistStamped, twist_topic, TARGET_QOS))
         if self.mode == "lockstep":
@@ -182,6 +205,50 @@ class SimulatorNode(Node):
                 once=True)
         self.driver.on_command(i)
 
+    # -- a restart ---------------------------------------------------------------------
+    def _on_last_pose(self, i: int, msg: PoseStamped) -> None:
+        """Before the start: robot ``i``'s agent's last pose (its control point and
+        heading, in this simulator's ``odom`` frame), kept when it is finite, in that frame
+        and inside the world bound of the scenario."""
+        got = planar_pose(msg.pose)
+        if self.gate.started or got is None or msg.header.frame_id != "odom":
+            return
+        qx, qy, th = got
+        x, y = qx - self._offset * math.cos(th), qy - self._offset * math.sin(th)
+        if self._bound.contains(x, y):
+            self._last_poses[i] = (x, y, th)
+
+    def _poses_pending(self, now: float) -> bool:
+        """Whether a robot's latched last pose may still come: its agent's ``pose`` is not
+        matched yet, or was matched less than :data:`RESUME_WAIT` s ago without a sample."""
+        pending = False
+        for i, sub in enumerate(self._pose_subs):
+            if i in self._last_poses:
+                continue
+            if sub.get_publisher_count() < 1:
+                pending = True
+            elif self._pose_matched_at[i] is None:
+                self._pose_matched_at[i] = now
+                pending = True
+            elif now - self._pose_matched_at[i] < RESUME_WAIT:
+                pending = True
+        return pending
+
+    def _resume(self) -> None:
+        """At the start: robots whose agent has a last pose start there (the agents ran on
+        while a simulator was restarted: a real robot does not teleport), said in one line."""
+        for sub in self._pose_subs:
+            self.destroy_subscription(sub)
+        self._pose_subs = []
+        for i, pose in sorted(self._last_poses.items()):
+            self.fleet.place(i, pose)
+            self.resumed.append(self.names[i])
+        if self.resumed:
+            fresh = [r for r in self.names if r not in self.resumed]
+            self.get_logger().warning(
+                f"resumed {', '.join(self.resumed)} from their agents' last poses (a restarted simulator)"
+                + (f"; {', '.join(fresh)} at initial_poses (no last pose)" if fresh else ""))
+
     # -- start gating ------------------------------------------------------------------
     def _on_recorder_ready(self, msg) -> None:
         if self.hold:
@@ -202,6 +269,8 @@ class SimulatorNode(Node):
         if self.gate.started:
             return True
         missing = self.unmatched_robots()
+        if not missing and self._poses_pending(now) and now - self.gate.created < self.gate.timeout:
+            return False  # an agent's latched last pose may still come (within step_timeout)
         ok, warnings = self.gate.check(now, missing, self.hold)
         if ok and missing and not self.allow_missing_agents:
             self.failed = (f"agents for {', '.join(missing)} not matched within step_timeout "
@@ -213,6 +282,7 @@ class SimulatorNode(Node):
         for w in warnings:
             self.get_logger().warning(w)
         if ok:
+            self._resume()
             self.hold = False
             self.publisher_watch.check()  # who else is there at the start (and each second on)
             self.cpu_started = time.thread_time()
@@ -266,15 +336,37 @@ class SimulatorNode(Node):
         self.cpu_finished = time.thread_time()
         times, poses = self.trajectory()
         self.get_logger().info(f"run finished: {self.t:.3f} s simulated, {len(times)} samples")
+        missed = describe_missed(self.names, self.missed_steps)
+        if missed:
+            self.get_logger().error(f"not lock-step: steps taken without an agent's command: {missed}")
         if self.trajectory_file:
             odom_times, odom_poses = self.odometry()
             try:
                 np.savez(self.trajectory_file, times=times, poses=poses, names=np.array(self.names),
                          dropped=self.dropped, clamped=self.fleet.clamped, odom_times=odom_times,
-                         odom_poses=odom_poses, foreign=np.array(self.publisher_watch.foreign, dtype=str))
+                         odom_poses=odom_poses, foreign=np.array(self.publisher_watch.foreign, dtype=str),
+                         timeouts=self.timeouts, stalls=np.array(self.stalls, dtype=float),
+                         missed=np.array(missed_rows(self.missed_steps), dtype=int).reshape(-1, 3))
             except OSError as err:
                 self.trajectory_error = f"trajectory_file: cannot write {self.trajectory_file} ({err.strerror or err})"
                 self.get_logger().error(self.trajectory_error)
+
+    @property
+    def missed_steps(self) -> list:
+        """Lock-step: per robot, the ``[first, last]`` ranges of steps taken without its
+        command (any makes the run not lock-step); real time: none."""
+        return self.driver.book.missed if self.mode == "lockstep" else [[] for _ in self.names]
+
+    @property
+    def timeouts(self) -> np.ndarray:
+        """Real time: per robot, how often ``cmd_timeout`` stopped it (lock-step: zeros)."""
+        return self.driver.timeouts if self.mode == "realtime" else np.zeros(self.n, dtype=int)
+
+    @property
+    def stalls(self) -> list[float]:
+        """Real time: the simulated times (s) every driven robot was stopped by
+        ``cmd_timeout`` at once (lock-step: none)."""
+        return self.driver.stall.stalls if self.mode == "realtime" else []
 
     @property
     def clamped(self) -> np.ndarray:
@@ -336,16 +428,21 @@ class LockstepDriver:
             if node.try_start(now):
                 self._publish_step()
             return
-        late = self.book.overdue(now)
+        late = self.book.overdue(now, self.alive)
         if late:
+            node.get_logger().error(
+                f"step {self.step}: no command from {', '.join(node.names[j] for j in late)} within "
+                f"{now - self.book.opened_at:.1f} s: stopped for this step, not waited for until it answers "
+                "(the run is not lock-step from here)")
+        if self.book.complete:  # every awaited agent answered or was given up on; or all absent:
+            self._advance()  # nobody's answer will advance the step (each new step's odometry
+            return  # still goes to all, so they can return)
+        still = self.book.to_report(now)
+        if still:
             node.get_logger().warning(
-                f"step {self.step}: no command from {', '.join(node.names[j] for j in late)} "
-                f"within {self.book.step_timeout:g} s: stopped for this step, not waited for until it answers")
-            self._advance()
-            return
-        if self.book.complete:  # every agent absent: nobody's answer will advance the step
-            self._advance()  # (each new step's odometry still goes to all, so they can return)
-            return
+                f"step {self.step}: waiting {now - self.book.opened_at:.0f} s for the command of "
+                f"{', '.join(node.names[j] for j in still)} (agent alive: its cmd_vel publisher is on the graph; "
+                f"at most {self.book.alive_wait * self.book.step_timeout:g} s)")
         resend = self.book.to_resend(now)
         if resend:  # the whole step again: a late agent may wait for another robot's pose too
             stamp = self._stamp()
@@ -359,11 +456,17 @@ class LockstepDriver:
         self.node.publish_target(step_time(self.step, self.control_rate), stamp)
         self.node.publish_odom(range(self.node.n), stamp)
 
+    def alive(self) -> set[int]:
+        """The robots whose agent is alive: their ``cmd_vel`` has a publisher on the ROS graph
+        (a killed process's stays there until its DDS participant's lease ends)."""
+        return {j for j, sub in enumerate(self.node.cmd_subs) if sub.get_publisher_count() > 0}
+
     def _advance(self) -> None:
         fleet = self.node.fleet
         for j, answered in enumerate(self.book.answered):
             if not answered:
                 fleet.stop(j)
+        self.book.close(self.step)
         fleet.advance_period()
         self.step += 1
         fleet.t = self.step * self.control_period
@@ -386,6 +489,7 @@ class RealtimeDriver:
         self.cmd_rx = np.full(node.n, -math.inf)  # monotonic time of each robot's last command
         self.timed_out = np.zeros(node.n, dtype=bool)  # stopped by cmd_timeout since its last command
         self.timeouts = np.zeros(node.n, dtype=int)  # how often each robot was stopped so
+        self.stall = StallWatch()  # when every driven robot was stopped so at once
         self._last_tick = None
         self._next_odom_t = None  # simulated time (s) at or after which the next odometry goes out
         self.timer = node.create_timer(node.fleet.dt, self._tick)
@@ -421,6 +525,9 @@ class RealtimeDriver:
         changed = stale != self.timed_out
         if changed.any():
             self._log_timeouts(stale, changed, now)
+            if self.stall.update(fleet.t, stale, np.isfinite(self.cmd_rx)):
+                node.get_logger().error(f"t = {fleet.t:.2f} s: every robot stopped by cmd_timeout at once "
+                                        "(a stall: no agent is in control; the machine is overloaded?)")
         fleet.advance(dt)
         if self._next_odom_t is None or fleet.t >= self._next_odom_t - 1e-9:
             # the next one is due one period after this one was due, not after this tick (which

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Callable, Mapping
 
 import numpy as np
 
@@ -59,8 +60,25 @@ class RobotScore:
                 and math.isfinite(self.final_radius_error) and all(math.isfinite(c) for c in self.clearances))
 
 
+#: The most characters a number takes in a table or a claim line: a figure that would take
+#: more in its fixed-point form (1e308 m as 309 digits) is written in exponent form.
+NUMBER_WIDTH = 12
+#: The most characters of a robot's name in the table's first column (longer names are cut
+#: and end in "~"; the claims and ``--json`` name it whole).
+NAME_WIDTH = 24
+
+
 def _fmt(x: float, spec: str) -> str:
-    return format(x, spec) if math.isfinite(x) else "non-finite"
+    """``x`` formatted with ``spec``, or in exponent form when that is wider than
+    :data:`NUMBER_WIDTH`; "non-finite" for NaN and infinities."""
+    if not math.isfinite(x):
+        return "non-finite"
+    text = format(x, spec)
+    return text if len(text) <= NUMBER_WIDTH else format(x, ".3e")
+
+
+def _name(name: str, width: int) -> str:
+    return name if len(name) <= width else name[:width - 1] + "~"
 
 
 @dataclass(frozen=True)
@@ -120,7 +138,8 @@ class Report:
 
     def format_table(self) -> str:
         many = len(self.robots) >= 2
-        head = f"{'robot':<12} {'min clearance [m]':>18} {'final radius error [m]':>23} " \
+        wide = min(NAME_WIDTH, max([12] + [len(r.name) for r in self.robots]))
+        head = f"{'robot':<{wide}} {'min clearance [m]':>18} {'final radius error [m]':>23} " \
                f"{'converged at [s]':>17} {'side changes':>13}"
         if many:
             head += f" {'min separation [m]':>19}"
@@ -128,10 +147,10 @@ class Report:
             head += f" {'filter acted':>13} {'infeasible':>11}"
         lines = [head, "-" * len(head)]
         for r in self.robots:
-            conv = "never" if r.convergence_time is None else f"{r.convergence_time:.2f}"
+            conv = "never" if r.convergence_time is None else _fmt(r.convergence_time, ".2f")
             clear = "no obstacle" if not r.clearances else _fmt(r.min_clearance, ".4f")
             sides = "non-finite" if r.nonfinite_at is not None and r.clearances else f"{r.side_changes:d}"
-            line = f"{r.name:<12} {clear:>18} {_fmt(r.final_radius_error, '.3e'):>23} {conv:>17} {sides:>13}"
+            line = f"{_name(r.name, wide):<{wide}} {clear:>18} {_fmt(r.final_radius_error, '.3e'):>23} {conv:>17} {sides:>13}"
             if many:
                 line += f" {_fmt(r.min_separation, '.4f'):>19}"
             if self.filter_on:
@@ -139,10 +158,10 @@ class Report:
             lines.append(line)
         bad = [r for r in self.robots if r.nonfinite_at is not None]
         if bad:
-            lines.append("non-finite trajectory: " + ", ".join(f"{r.name} from t = {r.nonfinite_at:.2f} s"
+            lines.append("non-finite trajectory: " + ", ".join(f"{r.name} from t = {_fmt(r.nonfinite_at, '.2f')} s"
                                                                for r in bad))
         if many and self.final_gaps:
-            when = "never" if self.spacing_time is None else f"{self.spacing_time:.2f} s"
+            when = "never" if self.spacing_time is None else f"{_fmt(self.spacing_time, '.2f')} s"
             lines.append("")
             lines.append(f"final angular gaps: {_fmt(min(self.final_gaps), '.2f')} to "
                          f"{_fmt(max(self.final_gaps), '.2f')} deg (spread {_fmt(self.gap_spread, '.2f')} deg; "
@@ -156,18 +175,25 @@ class Report:
         return "\n".join(lines)
 
 
-def _side_changes(q: np.ndarray, target: np.ndarray, centers: np.ndarray) -> np.ndarray:
-    """Sign changes over time of the side of each line C-O_j, summed over j; ``(n,)``."""
-    n = q.shape[1]
+def _side_changes(q: np.ndarray, target: np.ndarray, centers: np.ndarray,
+                  continuous: np.ndarray | None = None) -> np.ndarray:
+    """Sign changes over time of the side of each line C-O_j, summed over j; ``(n,)``.
+    A sample on the line (sign 0) keeps the side before it.  ``continuous (T - 1,)``:
+    whether sample ``k + 1`` follows sample ``k`` in one piece of the run (default all);
+    a change across a discontinuity is not counted."""
+    T, n = q.shape[:2]
     total = np.zeros(n, dtype=int)
     dq = q - target  # (T, n, 2)
+    k = np.arange(T)[:, None]
     for o in centers:
         to_o = o - target
         side = np.sign(to_o[0] * dq[..., 1] - to_o[1] * dq[..., 0])  # (T, n)
-        for i in range(n):
-            s = side[:, i]
-            s = s[s != 0]
-            total[i] += int(np.count_nonzero(s[1:] != s[:-1]))
+        last = np.maximum.accumulate(np.where(side != 0, k, -1), axis=0)  # the last sample off the line
+        held = np.where(last >= 0, np.take_along_axis(side, np.maximum(last, 0), axis=0), 0)
+        change = (held[1:] != held[:-1]) & (held[:-1] != 0)
+        if continuous is not None:
+            change &= continuous[:, None]
+        total += np.count_nonzero(change, axis=0)
     return total
 
 
@@ -177,21 +203,105 @@ def _distance(q: np.ndarray, point: np.ndarray) -> np.ndarray:
     return 4.0 * np.hypot(dq[..., 0], dq[..., 1])
 
 
-def separations(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+#: Offsets below which :func:`_nearest` scans windows together rather than point by point.
+_WIDE = 64
+
+
+def _bands(p: np.ndarray, a: int) -> tuple[np.ndarray, np.ndarray]:
+    """Points ``p (n, 2)`` cut into bands of about sqrt(n) points across axis ``a`` (by
+    rank: a cluster gets bands of its own), each ordered along the other axis:
+    ``(order, band of each point)``."""
+    n = len(p)
+    rank = np.empty(n, dtype=int)
+    rank[np.lexsort((p[:, 1 - a], p[:, a]))] = np.arange(n)
+    band = rank // max(1, math.isqrt(n))
+    return np.lexsort((p[:, a], p[:, 1 - a], band)), band
+
+
+def _nearest(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each point's nearest other point among finite points ``p (n, 2)``: ``(distance
+    (n,), index (n,))``, the smallest index among equally near ones, exactly what the
+    ``hypot`` of every pair gives.
+
+    The points are cut into bands of y, each sorted by x (:func:`_bands`).  A first guess
+    of each point's nearest comes from its 4 neighbours on each side in that order and in
+    the same order with x and y swapped; then each point measures every point of the
+    bands its guess reaches whose x is within the guess of its own: the nearest is among
+    them.  About O(n log n) for points spread over the plane or along curves, up to
+    O(n^1.5) for points on one straight line."""
+    n = len(p)
+    best = np.full(n, np.inf)
+    who = np.full(n, n)  # above every index: the first one offered at an infinite distance wins
+
+    def offer(i: np.ndarray, j: np.ndarray) -> None:  # each i once: takes j where nearer, or as near and lower
+        r = np.hypot(p[i, 0] - p[j, 0], p[i, 1] - p[j, 1])
+        take = (r < best[i]) | ((r == best[i]) & (j < who[i]))
+        best[i[take]], who[i[take]] = r[take], j[take]
+
+    for a in (0, 1):
+        o = _bands(p, a)[0]
+        for k in range(1, min(4, n - 1) + 1):
+            offer(o[:-k], o[k:])
+            offer(o[k:], o[:-k])
+    o, band = _bands(p, 1)
+    bands = int(band.max()) + 1
+    y_lo = np.full(bands, np.inf)
+    y_hi = np.full(bands, -np.inf)
+    np.minimum.at(y_lo, band, p[:, 1])
+    np.maximum.at(y_hi, band, p[:, 1])
+    x0, span = p[:, 0].min(), p[:, 0].max() - p[:, 0].min()
+    length = span + 1.0  # each band's keys: band * length + (x - x0), apart from the next band's
+    keys = (band * length + (p[:, 0] - x0))[o]
+    pad = 4.0 * np.spacing(bands * length)  # rounding of the keys never leaves a point out
+    reach = best * (1.0 + 1e-9)  # a point exactly at the guess's distance is inside
+    with np.errstate(invalid="ignore", over="ignore"):
+        first = np.searchsorted(y_hi, p[:, 1] - reach, "left")  # the bands the guess reaches
+        last = np.searchsorted(y_lo, p[:, 1] + reach, "right") - 1
+    left = np.clip(p[:, 0] - x0 - reach, 0.0, span)
+    right = np.clip(p[:, 0] - x0 + reach, 0.0, span)
+    for d in range(int((first - band).min()), int((last - band).max()) + 1):
+        near = np.nonzero((band + d >= first) & (band + d <= last))[0]
+        base = (band[near] + d) * length
+        lo = np.searchsorted(keys, base + left[near] - pad, "left")
+        count = np.searchsorted(keys, base + right[near] + pad, "right") - lo
+        by = np.argsort(-count, kind="stable")  # the points still scanning at offset k are a prefix
+        near, lo, count = near[by], lo[by], count[by]
+        # the first points (longest windows) one call each, while their count exceeds the calls
+        # that the rest's offsets take: Python's loops stay within twice the least of both
+        wide = int(np.count_nonzero(count > np.arange(len(count)) + _WIDE))
+        for i, start, c in zip(near[:wide], lo[:wide], count[:wide]):
+            j = o[start:start + c]
+            j = j[j != i]
+            r = np.hypot(p[i, 0] - p[j, 0], p[i, 1] - p[j, 1])
+            offer(np.array([i]), j[np.lexsort((j, r))[:1]])
+        near, lo, count = near[wide:], lo[wide:], count[wide:]
+        for k in range(int(count.max(initial=0))):
+            m = int(np.searchsorted(-count, -k, "left"))
+            j = o[lo[:m] + k]
+            other = j != near[:m]
+            offer(near[:m][other], j[other])
+    return best, who
+
+
+def separations(q: np.ndarray, progress: Callable[[int, int], None] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """``(min distance to any other robot (T, n), index of that robot (T, n))`` for control
-    points ``q (T, n, 2)`` (m); ``inf`` and -1 with one robot."""
+    points ``q (T, n, 2)`` (m); ``inf`` and -1 with one robot, NaN and -1 for every robot
+    at a sample where a control point is not finite.  Each sample is a sweep
+    (:func:`_nearest`), not every pair: 10 000 robots take milliseconds a sample.
+    ``progress(done, total)`` is called as samples are done."""
     T, n = q.shape[:2]
     dist = np.full((T, n), np.inf)
     who = np.full((T, n), -1, dtype=int)
     if n < 2:
         return dist, who
-    chunk = max(1, 4_000_000 // (n * n))
-    for a in range(0, T, chunk):
-        d = q[a:a + chunk, :, None, :] - q[a:a + chunk, None, :, :]
-        r = np.hypot(d[..., 0], d[..., 1])
-        r[:, np.arange(n), np.arange(n)] = np.inf
-        who[a:a + chunk] = np.argmin(r, axis=2)
-        dist[a:a + chunk] = np.take_along_axis(r, who[a:a + chunk, :, None], axis=2)[..., 0]
+    finite = np.isfinite(q).all(axis=(1, 2))
+    dist[~finite] = np.nan
+    every = max(1, T // 100)
+    for t in range(T):
+        if finite[t]:
+            dist[t], who[t] = _nearest(q[t])
+        if progress is not None and (t % every == 0 or t == T - 1):
+            progress(t + 1, T)
     return dist, who
 
 
@@ -269,7 +379,9 @@ def _lyapunov(rho: np.ndarray, l: float, checked: np.ndarray | None = None,
 def score(times: np.ndarray, q: np.ndarray, names, law: LawParams,
           min_clearance: float = 0.0, radius_tolerance: float = 1e-3, targets: np.ndarray | None = None,
           min_separation: float = 0.0, spacing_tolerance: float = 1.0,
-          filter_status: np.ndarray | None = None, hold: np.ndarray | None = None) -> Report:
+          filter_status: np.ndarray | None = None, hold: np.ndarray | None = None,
+          unseen: Mapping[str, str] | None = None, cut: str = "", continuous: np.ndarray | None = None,
+          progress: Callable[[int, int], None] | None = None) -> Report:
     """Score a run: ``times (T,)`` s, control points ``q (T, n, 2)`` m.
 
     ``min_clearance`` is the claimed bound (m) for the obstacle claim; ``radius_tolerance``
@@ -283,6 +395,13 @@ def score(times: np.ndarray, q: np.ndarray, names, law: LawParams,
     :class:`RobotScore` for each metric.  A claim on a figure that is not finite (a robot
     whose trajectory is not, or an ``|e_i|`` that cannot be compared) fails and names the
     robots and the reason.
+
+    What the samples do not show (a recording's): ``unseen`` maps a robot to what of it
+    was not seen (samples refused), and every claim then fails, naming it; ``cut`` says
+    why the end of the run is not in the samples, and the claims about the end
+    (convergence, spacing) then fail, with it; ``continuous (T - 1,)`` says whether each
+    sample follows the one before in one piece of the run: Theorem 1 and Corollary 1 are
+    judged within the pieces.  ``progress(done, total)`` follows the separations.
     """
     times = np.asarray(times, dtype=float)
     q = np.asarray(q, dtype=float)
@@ -299,6 +418,8 @@ def score(times: np.ndarray, q: np.ndarray, names, law: LawParams,
     if while_inactive:
         checked = np.zeros((max(T - 1, 0), n), dtype=bool)
         checked[:status.shape[0]] = status == 0
+    if continuous is not None:
+        checked = np.broadcast_to(continuous[:, None], (max(T - 1, 0), n)) & (True if checked is None else checked)
     with np.errstate(over="ignore", invalid="ignore"):
         finite_q = np.isfinite(q).all(axis=-1)  # (T, n)
         rho = _distance(q, C[:, None, :])  # (T, n)
@@ -307,11 +428,11 @@ def score(times: np.ndarray, q: np.ndarray, names, law: LawParams,
         if len(law.obstacle_radii):
             clear = np.stack([(_distance(q, o) - r).min(axis=0)
                               for o, r in zip(law.obstacle_centers, law.obstacle_radii)], axis=1)  # (n, m)
-            sides = _side_changes(q, C[0], law.obstacle_centers)
+            sides = _side_changes(q, C[0], law.obstacle_centers, continuous)
         else:
             clear = np.zeros((q.shape[1], 0))
             sides = np.zeros(q.shape[1], dtype=int)
-        sep, who = separations(q)
+        sep, who = separations(q, progress)
         sep = np.where(np.isnan(sep), np.inf, sep)
         k_sep = np.argmin(sep, axis=0) if T else np.zeros(n, dtype=int)
     acted = np.zeros(n, dtype=int) if status is None else np.count_nonzero(status == ACTIVE, axis=0)
@@ -357,28 +478,30 @@ def score(times: np.ndarray, q: np.ndarray, names, law: LawParams,
         """The reason a claim fails on figures that are not finite."""
         if not names_bad:
             return ""
-        parts = [f"{n} (trajectory not finite from t = {by_name[n].nonfinite_at:.2f} s)"
+        parts = [f"{n} (trajectory not finite from t = {_fmt(by_name[n].nonfinite_at, '.2f')} s)"
                  if by_name[n].nonfinite_at is not None else f"{n} (beyond the float range)" for n in names_bad]
         return f"; {what} is not finite for {', '.join(parts)}"
 
     has_obs = bool(len(law.obstacle_radii))
     claims, not_claimed = {}, {}
+    breaks = 0 if continuous is None else int(np.count_nonzero(~np.asarray(continuous, dtype=bool)))
+    pieces = f", within each of the {breaks + 1} continuous parts of the run" if breaks else ""
     if has_obs:
         nf = not_finite(lambda r: all(math.isfinite(c) for c in r.clearances))
         ok = [r for r in robots if r.name not in nf]
         worst = min(ok, key=lambda r: r.min_clearance) if ok else None
-        worst_text = f"worst {worst.min_clearance:.4f} m, {worst.name}" if worst else "no finite clearance"
+        worst_text = f"worst {_fmt(worst.min_clearance, '.4f')} m, {worst.name}" if worst else "no finite clearance"
         claims["obstacle_clearance"] = {
             "pass": bool(not nf and worst.min_clearance > min_clearance),
             "bound": min_clearance, "worst": worst.min_clearance if worst else None,
             "robot": worst.name if worst else None, "nonfinite": nf,
-            "text": f"obstacle avoidance: every control point stayed more than {min_clearance:.3f} m "
+            "text": f"obstacle avoidance: every control point stayed more than {_fmt(min_clearance, '.3f')} m "
                     f"from every obstacle circle ({worst_text})" + why(nf, "the clearance"),
         }
     nf = not_finite(lambda r: math.isfinite(r.final_radius_error))
     ok = [r for r in robots if r.name not in nf]
     worst = max(ok, key=lambda r: r.final_radius_error) if ok else None
-    worst_text = f"worst {worst.final_radius_error:.2e} m, {worst.name}" if worst else "no finite radius error"
+    worst_text = f"worst {_fmt(worst.final_radius_error, '.2e')} m, {worst.name}" if worst else "no finite radius error"
     claims["convergence"] = {
         "pass": bool(not nf and all(r.convergence_time is not None for r in robots)),
         "tolerance": radius_tolerance, "worst": worst.final_radius_error if worst else None,
@@ -391,6 +514,7 @@ def score(times: np.ndarray, q: np.ndarray, names, law: LawParams,
         scope = ""
         if hold is not None:
             scope += " beyond the zero-order hold's second-order term"
+        scope += pieces
         if while_inactive:
             total = int(acted.sum() + braked.sum())
             scope += (f", while its safety filter is inactive (the filter acted on {total} of "
@@ -421,20 +545,20 @@ def score(times: np.ndarray, q: np.ndarray, names, law: LawParams,
             bad = [r.name for r in robots if r.side_changes and r.name not in nf]
             claims["side_of_line"] = {
                 "pass": not bad and not nf, "robots_failing": bad + nf, "nonfinite": nf,
-                "text": "Corollary 1: every robot stayed on its side of the line through C and O"
+                "text": "Corollary 1: every robot stayed on its side of the line through C and O" + pieces
                         + (f" (crossed: {', '.join(bad)})" if bad else "") + why(nf, "the side of the line"),
             }
     if min_separation > 0 and n >= 2:
         nf = not_finite(lambda r: math.isfinite(r.min_separation))
         ok = [r for r in robots if r.name not in nf]
         worst = min(ok, key=lambda r: r.min_separation) if ok else None
-        worst_text = (f"closest {worst.min_separation:.4f} m, {worst.name} and {worst.nearest}" if worst
+        worst_text = (f"closest {_fmt(worst.min_separation, '.4f')} m, {worst.name} and {worst.nearest}" if worst
                       else "no finite separation")
         claims["min_separation"] = {
             "pass": bool(not nf and worst.min_separation >= min_separation),
             "bound": min_separation, "worst": worst.min_separation if worst else None,
             "robots": [worst.name, worst.nearest] if worst else [], "nonfinite": nf,
-            "text": f"separation: every pair of control points stayed at least {min_separation:.3f} m apart "
+            "text": f"separation: every pair of control points stayed at least {_fmt(min_separation, '.3f')} m apart "
                     f"({worst_text})" + why(nf, "the separation"),
         }
     if law.spacing.active and n >= 2:
@@ -446,10 +570,30 @@ def score(times: np.ndarray, q: np.ndarray, names, law: LawParams,
             "tolerance": spacing_tolerance, "worst": dev if finite else None,
             "gaps": [g if math.isfinite(g) else None for g in final_gaps], "nonfinite": nf,
             "text": f"spacing: every final angular gap within {spacing_tolerance:g} deg of {even:.2f} deg "
-                    f"(gaps {min(final_gaps):.2f} to {max(final_gaps):.2f} deg)" + why(nf, "the angular gaps"),
+                    f"(gaps {_fmt(min(final_gaps), '.2f')} to {_fmt(max(final_gaps), '.2f')} deg)" + why(nf, "the angular gaps"),
         }
+    _not_seen(claims, unseen or {}, cut)
     return Report(robots=tuple(robots), claims=claims, not_claimed=not_claimed, final_gaps=final_gaps,
                   spacing_time=spacing_time, spacing_tolerance=spacing_tolerance, filter_on=law.safety.active)
+
+
+#: The claims about how the run ends, which a recording cut before its end cannot judge.
+END_CLAIMS = ("convergence", "spacing")
+
+
+def _not_seen(claims: dict, unseen: Mapping[str, str], cut: str) -> None:
+    """Fail the claims that samples not seen could break (see :func:`score`), saying why."""
+    for name, claim in claims.items():
+        reasons = []
+        if unseen:
+            reasons.append("not every sample was seen: " + "; ".join(f"{r}: {why}" for r, why in unseen.items()))
+            claim["unseen"] = list(unseen)
+        if cut and name in END_CLAIMS:
+            reasons.append(cut)
+            claim["cut"] = cut
+        if reasons:
+            claim["pass"] = False
+            claim["text"] += "".join(f"; {r}" for r in reasons)
 
 
 def filter_status_of(times: np.ndarray, poses: np.ndarray, law: LawParams, control_rate: float | None = None,
@@ -482,7 +626,9 @@ def filter_status_of(times: np.ndarray, poses: np.ndarray, law: LawParams, contr
     return out
 
 
-def score_poses(times: np.ndarray, poses: np.ndarray, names, scenario) -> Report:
+def score_poses(times: np.ndarray, poses: np.ndarray, names, scenario, unseen: Mapping[str, str] | None = None,
+                cut: str = "", continuous: np.ndarray | None = None,
+                progress: Callable[[int, int], None] | None = None) -> Report:
     """Score robot poses ``(T, n, 3)`` of a :class:`~formation_ros.core.scenario.Scenario`: the
     control points are computed with its offset ``d``, the bounds are its claims.  With a
     term beyond the paper on, Theorem 1 allows the zero-order hold's second-order term
@@ -491,7 +637,8 @@ def score_poses(times: np.ndarray, poses: np.ndarray, names, scenario) -> Report
 
     Runs are scored at the odometry instants (once per control period in lock-step and
     headless, at ``odom_rate`` in real time), which is also what a recording holds, so a
-    live run and its recording give the same numbers."""
+    live run and its recording give the same numbers.  ``unseen``, ``cut``, ``continuous``
+    and ``progress``: as for :func:`score`."""
     poses = np.asarray(poses, dtype=float)
     law = scenario.law
     q = control_point(poses, law.control_point_offset)
@@ -513,4 +660,5 @@ def score_poses(times: np.ndarray, poses: np.ndarray, names, scenario) -> Report
         status = filter_status_of(times, poses, law, scenario.control_rate, q0)
     return score(times, q, names, law, scenario.min_clearance, scenario.radius_tolerance, targets=targets,
                  min_separation=scenario.shared["claims.min_separation"],
-                 spacing_tolerance=scenario.shared["claims.spacing_tolerance"], filter_status=status, hold=hold)
+                 spacing_tolerance=scenario.shared["claims.spacing_tolerance"], filter_status=status, hold=hold,
+                 unseen=unseen, cut=cut, continuous=continuous, progress=progress)

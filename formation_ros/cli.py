@@ -93,10 +93,11 @@ class Progress:
             self.stream.flush()
 
 
-def print_report(report, as_json: bool, header: str = "") -> None:
-    """Print a :class:`formation_ros.core.metrics.Report` as the table or as one JSON object."""
+def print_report(report, as_json: bool, header: str = "", extra: dict | None = None) -> None:
+    """Print a :class:`formation_ros.core.metrics.Report` as the table or as one JSON object
+    (with the keys of ``extra`` too)."""
     if as_json:
-        print(json.dumps(report.to_dict(), indent=2))
+        print(json.dumps({**report.to_dict(), **(extra or {})}, indent=2))
     else:
         if header:
             print(header)
@@ -123,7 +124,8 @@ def _cmd_simulate(args) -> int:
     else:
         traj = simulate(sc, progress=prog)
     k = sc.substeps  # scored at the control instants, where the simulator node publishes odometry
-    report = score_poses(traj.times[::k], traj.poses[::k], traj.names, sc)
+    report = score_poses(traj.times[::k], traj.poses[::k], traj.names, sc,
+                         progress=Progress("scoring", enabled=not args.quiet))
     clamped = int(traj.clamped.sum())
     print_report(report, args.json,
                  f"{sc.path}: {len(sc.robots)} robots, {sc.duration:g} s, {what}"
@@ -238,12 +240,22 @@ def _cmd_report(args) -> int:
     from .recording.recorded import load_recorded_run
 
     run = load_recorded_run(args.bag)
-    report = score_poses(run.times, run.poses, run.names, run.scenario)
+    report = score_poses(run.times, run.poses, run.names, run.scenario, unseen=run.unseen, cut=run.cut,
+                         continuous=run.continuous, progress=Progress("scoring", enabled=not args.quiet))
+    degraded = run.degraded
+    start, end = float(run.times[0]), float(run.times[-1])
+    recording = {"complete": run.bag.complete, "covers": [start, end], "planned": run.scenario.duration,
+                 "refused": run.refused, "first_refused": run.first_refused, "discontinuities": list(run.breaks),
+                 "degraded": degraded}
     print_report(report, args.json,
-                 f"{args.bag}: {len(run.names)} robots, {run.times[-1]:.2f} s, recorded {run.mode} "
-                 f"(formation_ros {run.version}), {len(run.bag.messages)} messages"
-                 + ("" if run.bag.complete else ", file not finished (recorder killed?)"))
-    return 1 if args.strict and not report.passed else 0
+                 f"{args.bag}: {len(run.names)} robots, covers {start:.2f} to {end:.2f} s of the planned "
+                 f"{run.scenario.duration:g} s, recorded {run.mode} (formation_ros {run.version}), "
+                 f"{len(run.bag.messages)} messages"
+                 + ("" if run.bag.complete else ", file not finished (recorder killed?)")
+                 + (f", DEGRADED: {'; '.join(degraded)}" if degraded else ""), {"recording": recording})
+    if args.strict and not report.passed:
+        return 1
+    return EXIT_DEGRADED if degraded else 0
 
 
 def _cmd_plot(args) -> int:

@@ -1,5 +1,6 @@
 """Recording, independent readers, report, replay, SIGTERM/SIGKILL of the recorder."""
 import json
+import math
 import os
 import signal
 import subprocess
@@ -550,3 +551,158 @@ def test_run_no_visualize_records_no_markers(paper_path, tmp_path, domain_id):
     channels = set(read_bag(bag).channels)
     assert "/diagnostics" in channels and "/robot_0/odom" in channels  # diagnostics stay (default on)
     assert not channels & {"/formation/scene", "/formation/markers", "/robot_0/trail", "/robot_0/target_distance"}
+
+
+# -- recordings scored honestly: refused samples, a cut end, a restarted simulator -----------
+
+def write_odometry_bag(path, scenario, stamps_ns, poses, mode="lockstep", chunk_size=1024 * 1024, extra=()):
+    """A formation recording written with the package's BagWriter, no ROS graph: the
+    scenario inside, each robot's odometry ``poses (T, n, 3)`` stamped ``stamps_ns (T,)``
+    (a NaN pose is sent as NaN fields), then ``extra`` ``(topic, stamp_ns, (x, y, th))``
+    messages (a second publisher on a robot's topic)."""
+    from rclpy.serialization import serialize_message
+
+    from formation_ros.recording.bag import BagWriter
+    from helpers import odom_msg
+
+    w = BagWriter(path, chunk_size=chunk_size)
+    w.attach("scenario.yaml", scenario.text.encode(), "application/yaml", 0)
+    w.metadata("formation_ros", {"version": "test", "mode": mode})
+    for r in scenario.names:
+        w.add_channel(f"/{r}/odom", "nav_msgs/msg/Odometry")
+    msgs = [(int(ns), f"/{r}/odom", tuple(poses[k, i])) for k, ns in enumerate(stamps_ns)
+            for i, r in enumerate(scenario.names)]
+    for ns, topic, (x, y, th) in sorted(msgs + [(int(ns), t, p) for t, ns, p in extra], key=lambda m: m[0]):
+        m = odom_msg(0.0, 0.0, 0.0, ns)
+        m.pose.pose.position.x, m.pose.pose.position.y = float(x), float(y)
+        if math.isnan(th):
+            m.pose.pose.orientation.w = math.nan
+        else:
+            from formation_ros.core.unicycle import yaw_to_quaternion
+
+            o = m.pose.pose.orientation
+            o.x, o.y, o.z, o.w = yaw_to_quaternion(th)
+        w.write(topic, serialize_message(m), ns)
+    w.close()
+    return path
+
+
+@pytest.fixture(scope="module")
+def headless(paper):
+    """The paper scenario headless, at the odometry instants: (stamps ns, poses), and its scores."""
+    from formation_ros.core.simulation import simulate
+
+    tr = simulate(paper)
+    k = paper.substeps
+    stamps = np.round(tr.times[::k] * 1e9).astype(np.int64)
+    return stamps, tr.poses[::k], score_poses(tr.times[::k], tr.poses[::k], tr.names, paper)
+
+
+def report_of(bag):
+    from formation_ros.cli import main
+
+    import contextlib
+    import io
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main(["report", str(bag), "-q"])
+    table = out.getvalue()
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        assert main(["report", str(bag), "--json", "-q"]) == code
+    return code, table, json.loads(out.getvalue()), err.getvalue()
+
+
+def test_a_clean_bag_reports_the_headless_scores_and_covers_the_whole_run(paper, headless, tmp_path):
+    stamps, poses, live = headless
+    code, table, rec, err = report_of(write_odometry_bag(tmp_path / "clean.mcap", paper, stamps, poses))
+    assert code == 0 and err == ""
+    assert "covers 0.00 to 25.00 s of the planned 25 s" in table.splitlines()[0] and "DEGRADED" not in table
+    assert rec["recording"]["refused"] == {} and rec["recording"]["degraded"] == []
+    assert {k: c["pass"] for k, c in rec["claims"].items()} == {k: c["pass"] for k, c in live.claims.items()}
+    for a, b in zip(rec["robots"], live.to_dict()["robots"]):
+        assert a["min_clearance"] == pytest.approx(b["min_clearance"], abs=1e-12)
+        assert a["convergence_time"] == b["convergence_time"]
+
+
+def test_nan_odometry_is_named_per_robot_and_no_claim_passes_over_it(paper, headless, tmp_path):
+    """The issue's bag: NaN odometry from 0.22 s on.  Before, it was scored as a clean 0.20 s
+    run, every claim PASS and the dropped samples unmentioned."""
+    stamps, poses, _ = headless
+    bad = poses.copy()
+    bad[11:, 1] = np.nan  # robot_1 from t = 0.22 s
+    bad[40:, 4, 0] = np.nan  # robot_4 from t = 0.80 s
+    code, table, rec, err = report_of(write_odometry_bag(tmp_path / "nan.mcap", paper, stamps, bad))
+    assert code == 3
+    head = table.splitlines()[0]
+    assert "robot_1: 1240 non-finite (from t = 0.22 s)" in head and "robot_4: 1211 non-finite (from t = 0.80 s)" in head
+    assert "covers 0.00 to 0.20 s of the planned 25 s" in head
+    assert rec["recording"]["refused"] == {"robot_1": {"nonfinite": 1240}, "robot_4": {"nonfinite": 1211}}
+    assert rec["recording"]["first_refused"] == {"robot_1": pytest.approx(0.22), "robot_4": pytest.approx(0.80)}
+    assert rec["claims"] and not any(c["pass"] for c in rec["claims"].values())
+    assert all(c["unseen"] == ["robot_1", "robot_4"] for c in rec["claims"].values())
+    assert "PASS" not in table and "not every sample was seen: robot_1: 1240 non-finite" in table
+
+
+def test_implausible_odometry_is_refused_by_the_agents_rules(paper, headless, tmp_path):
+    """A second publisher on /robot_2/odom (its own stamps, poses far away) and poses beyond
+    the world bound: refused, counted, named; the rest is scored."""
+    stamps, poses, _ = headless
+    bad = poses.copy()
+    bad[600, 3, :2] = 1e300  # outside the world bound
+    foreign = [("/robot_2/odom", int(ns) + 5_000_000, (2.0, 2.0, 0.0)) for ns in stamps[::5]]
+    code, table, rec, _ = report_of(write_odometry_bag(tmp_path / "two.mcap", paper, stamps, bad, extra=foreign))
+    assert code == 3
+    assert rec["recording"]["refused"] == {"robot_2": {"jump": 251}, "robot_3": {"bound": 1}}
+    assert "robot_3: 1 outside the world bound (from t = 12.00 s)" in table.splitlines()[0]
+    assert not any(c["pass"] for c in rec["claims"].values())
+    assert rec["robots"][3]["final_radius_error"] < 1e-3  # the plausible samples are scored
+
+
+def test_a_cut_recording_says_what_it_covers_and_the_end_claims_fail(paper, headless, tmp_path):
+    stamps, poses, live = headless
+    bag = write_odometry_bag(tmp_path / "full.mcap", paper, stamps, poses, chunk_size=20_000)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(bag.read_bytes()[: int(bag.stat().st_size * 0.5)])
+    code, table, rec, _ = report_of(cut)
+    assert code == 3
+    end = rec["recording"]["covers"][1]
+    assert 5.0 < end < 20.0 and f"covers 0.00 to {end:.2f} s of the planned 25 s" in table
+    assert "file not finished" in table
+    for name in ("convergence",):
+        assert not rec["claims"][name]["pass"]
+        assert rec["claims"][name]["cut"] == f"the samples scored end at {end:.2f} s of the planned 25 s"
+    # the claims over every instant are judged on the part recorded, as the headless run's are
+    for name in ("obstacle_clearance", "lyapunov", "side_of_line"):
+        assert rec["claims"][name]["pass"] == live.claims[name]["pass"] is True
+    fixed = tmp_path / "fixed.mcap"
+    from formation_ros.recording.bag import recover
+
+    recover(cut, fixed)
+    code2, table2, rec2, _ = report_of(fixed)
+    assert code2 == 3 and rec2["recording"]["covers"] == rec["recording"]["covers"] and "not finished" not in table2
+
+
+def test_a_restarted_simulator_is_named_as_a_discontinuity(paper, headless, tmp_path):
+    """Real-time stamps: 12 s of the run, no odometry for 3 s, then the run again from the
+    start poses (a simulator restarted from scratch)."""
+    stamps, poses, live = headless
+    base = 1_700_000_000 * 10**9
+    first = stamps[:601]  # 0 to 12 s
+    again = stamps + first[-1] + 3 * 10**9
+    bag = write_odometry_bag(tmp_path / "restart.mcap", paper, np.r_[first, again] + base,
+                             np.r_[poses[:601], poses], mode="realtime")
+    code, table, rec, _ = report_of(bag)
+    assert code == 3
+    (line,) = rec["recording"]["discontinuities"]
+    assert line == ("no odometry from 12.00 to 15.00 s, then robot_0, robot_1 and 4 other robots back at "
+                    "their start poses (the simulator restarted?)")
+    assert "DEGRADED: discontinuity: no odometry from 12.00 to 15.00 s" in table.splitlines()[0]
+    assert rec["recording"]["refused"] == {}
+    # judged within each piece: Theorem 1 holds in both, as in the headless run, and is said so
+    assert rec["claims"]["lyapunov"]["pass"] is True and "within each of the 2 continuous parts" in table
+    assert rec["claims"]["side_of_line"]["pass"] is True
+    assert rec["claims"]["convergence"]["pass"] is True  # the second run's end is in the file
+    for a, b in zip(rec["robots"], live.to_dict()["robots"]):
+        assert a["min_clearance"] == pytest.approx(b["min_clearance"], abs=1e-12)

@@ -244,14 +244,14 @@ def _cmd_report(args) -> int:
                          continuous=run.continuous, progress=Progress("scoring", enabled=not args.quiet))
     degraded = run.degraded
     start, end = float(run.times[0]), float(run.times[-1])
-    recording = {"complete": run.bag.complete, "covers": [start, end], "planned": run.scenario.duration,
+    recording = {"complete": run.bag.complete, "damage": run.bag.damage, "covers": [start, end], "planned": run.scenario.duration,
                  "refused": run.refused, "first_refused": run.first_refused, "discontinuities": list(run.breaks),
                  "degraded": degraded}
     print_report(report, args.json,
                  f"{args.bag}: {len(run.names)} robots, covers {start:.2f} to {end:.2f} s of the planned "
                  f"{run.scenario.duration:g} s, recorded {run.mode} (formation_ros {run.version}), "
                  f"{len(run.bag.messages)} messages"
-                 + ("" if run.bag.complete else ", file not finished (recorder killed?)")
+                 + ("" if run.bag.complete else f", file not finished: {run.bag.damage}")
                  + (f", DEGRADED: {'; '.join(degraded)}" if degraded else ""), {"recording": recording})
     if args.strict and not report.passed:
         return 1

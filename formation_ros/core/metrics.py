@@ -23,7 +23,7 @@ from .law import ACTIVE, INFEASIBLE, LawParams, control_point, control_status, r
 from .law import theorem_1_applies
 
 __all__ = ["RobotScore", "Report", "score", "score_poses", "filter_status_of", "separations", "angular_gaps",
-           "hold_allowance", "LYAPUNOV_TOLERANCE"]
+           "hold_allowance", "listed", "LYAPUNOV_TOLERANCE", "NUMBER_WIDTH", "NAME_WIDTH", "END_CLAIMS"]
 
 #: Allowed growth of |e_i| between two samples (m^2), relative to the largest |e_i|:
 #: floating-point noise, not a property of the law.
@@ -75,6 +75,12 @@ def _fmt(x: float, spec: str) -> str:
         return "non-finite"
     text = format(x, spec)
     return text if len(text) <= NUMBER_WIDTH else format(x, ".3e")
+
+
+def listed(items: list[str], most: int = 3) -> str:
+    """``items`` joined by "; ", at most ``most`` of them then how many more: a line that
+    stays short whatever the robot count."""
+    return "; ".join(items[:most]) + (f"; and {len(items) - most} more" if len(items) > most else "")
 
 
 def _name(name: str, width: int) -> str:
@@ -158,8 +164,8 @@ class Report:
             lines.append(line)
         bad = [r for r in self.robots if r.nonfinite_at is not None]
         if bad:
-            lines.append("non-finite trajectory: " + ", ".join(f"{r.name} from t = {_fmt(r.nonfinite_at, '.2f')} s"
-                                                               for r in bad))
+            lines.append("non-finite trajectory: " + listed([f"{r.name} from t = {_fmt(r.nonfinite_at, '.2f')} s"
+                                                             for r in bad]))
         if many and self.final_gaps:
             when = "never" if self.spacing_time is None else f"{_fmt(self.spacing_time, '.2f')} s"
             lines.append("")
@@ -586,7 +592,7 @@ def _not_seen(claims: dict, unseen: Mapping[str, str], cut: str) -> None:
     for name, claim in claims.items():
         reasons = []
         if unseen:
-            reasons.append("not every sample was seen: " + "; ".join(f"{r}: {why}" for r, why in unseen.items()))
+            reasons.append("not every sample was seen: " + listed([f"{r}: {why}" for r, why in unseen.items()]))
             claim["unseen"] = list(unseen)
         if cut and name in END_CLAIMS:
             reasons.append(cut)

@@ -363,8 +363,9 @@ class BagContents:
     attachments: dict[str, bytes] = field(default_factory=dict)
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     messages: list[BagMessage] = field(default_factory=list)
-    complete: bool = True  # False when the file ended early (killed writer)
+    complete: bool = True  # False when the file ended early (killed writer) or is damaged
     profile: str = ""
+    damage: str = ""  # when not complete: what was found where the reading stopped
 
     @property
     def scenario_text(self) -> str | None:
@@ -377,54 +378,80 @@ class BagContents:
             raise BagError(f"attachment {SCENARIO_ATTACHMENT!r} is not text") from None
 
 
+#: The largest chunk a file may declare (bytes, uncompressed): a damaged size field is
+#: refused before anything is allocated for it.
+CHUNK_LIMIT = 1 << 30
+
+
 def read_bag(path: str | Path) -> BagContents:
-    """Read every record of an MCAP file in order, tolerating a truncated end (the
-    messages of every complete chunk are returned and ``complete`` is False)."""
-    from mcap.exceptions import McapError
+    """Read every record of an MCAP file in order, tolerating a truncated or damaged end:
+    the records before it are returned, ``complete`` is False and ``damage`` says what
+    was found there.  Chunk CRCs are checked (a flipped bit in a chunk ends the reading
+    at that chunk, it never becomes a wrong value), and no record or chunk may declare
+    more than the file holds or :data:`CHUNK_LIMIT`."""
     from mcap.records import Attachment, Channel, Chunk, Header, Message, Metadata, Schema
-    from mcap.stream_reader import StreamReader
+    from mcap.stream_reader import StreamReader, breakup_chunk
 
     p = Path(path)
     try:
         f = open(p, "rb")
+        size = os.fstat(f.fileno()).st_size
     except OSError as err:
         raise BagError(f"{p}: cannot read ({err.strerror or err})") from None
     out = BagContents()
     channels: dict[int, Channel] = {}
     schemas: dict[int, Schema] = {}
+
+    def take(rec) -> None:
+        if isinstance(rec, Header):
+            out.profile = rec.profile
+        elif isinstance(rec, Schema):
+            schemas[rec.id] = rec
+        elif isinstance(rec, Channel):
+            channels[rec.id] = rec
+            schema = schemas.get(rec.schema_id)
+            out.channels[rec.topic] = schema.name if schema else ""
+            if schema is not None:
+                out.schemas[schema.name] = schema.data
+            out.qos[rec.topic] = rec.metadata.get("offered_qos_profiles", "")
+            out.type_hashes[rec.topic] = rec.metadata.get("topic_type_hash", "")
+        elif isinstance(rec, Message):
+            ch = channels.get(rec.channel_id)
+            if ch is not None:
+                out.messages.append(BagMessage(ch.topic, out.channels[ch.topic], rec.log_time,
+                                               rec.publish_time, rec.data))
+        elif isinstance(rec, Attachment):
+            out.attachments[rec.name] = rec.data
+        elif isinstance(rec, Metadata):
+            out.metadata[rec.name] = dict(rec.metadata)
+
     with f:
-        reader = StreamReader(f, emit_chunks=False)
+        reader = StreamReader(f, emit_chunks=True, validate_crcs=True, record_size_limit=size)
         try:
             for rec in reader.records:
-                if isinstance(rec, Header):
-                    out.profile = rec.profile
-                elif isinstance(rec, Schema):
-                    schemas[rec.id] = rec
-                elif isinstance(rec, Channel):
-                    channels[rec.id] = rec
-                    schema = schemas.get(rec.schema_id)
-                    out.channels[rec.topic] = schema.name if schema else ""
-                    if schema is not None:
-                        out.schemas[schema.name] = schema.data
-                    out.qos[rec.topic] = rec.metadata.get("offered_qos_profiles", "")
-                    out.type_hashes[rec.topic] = rec.metadata.get("topic_type_hash", "")
-                elif isinstance(rec, Message):
-                    ch = channels.get(rec.channel_id)
-                    if ch is None:
-                        continue
-                    out.messages.append(BagMessage(ch.topic, out.channels[ch.topic], rec.log_time,
-                                                   rec.publish_time, rec.data))
-                elif isinstance(rec, Attachment):
-                    out.attachments[rec.name] = rec.data
-                elif isinstance(rec, Metadata):
-                    out.metadata[rec.name] = dict(rec.metadata)
-                elif isinstance(rec, Chunk):  # pragma: no cover - emit_chunks=False
-                    pass
-        except (McapError, EOFError, struct.error, ValueError) as err:
+                if not isinstance(rec, Chunk):
+                    take(rec)
+                elif rec.uncompressed_size > CHUNK_LIMIT:
+                    raise ValueError(f"a chunk declares {rec.uncompressed_size} bytes")
+                else:
+                    for inner in breakup_chunk(rec, validate_crc=True):
+                        take(inner)
+        except Exception as err:  # noqa: BLE001 - any failure of the parser on these bytes is damage
             if not out.profile and not out.channels:
-                raise BagError(f"{p}: not an MCAP file ({err})") from None
+                raise BagError(f"{p}: not an MCAP file ({type(err).__name__}: {str(err)[:200]})") from None
             out.complete = False
+            out.damage = _damage(err)
     return out
+
+
+def _damage(err: Exception) -> str:
+    """What a reading that stopped early found there, in a few words."""
+    from mcap.exceptions import EndOfFile
+
+    if isinstance(err, (EndOfFile, EOFError, struct.error)):
+        return "the file ends inside a record (recorder killed?)"
+    text = " ".join(str(err).split())[:120]
+    return f"damaged there ({type(err).__name__}: {text})" if text else f"damaged there ({type(err).__name__})"
 
 
 def recover(src: str | Path, dst: str | Path) -> tuple[int, bool]:
@@ -433,6 +460,8 @@ def recover(src: str | Path, dst: str | Path) -> tuple[int, bool]:
     import os
     import tempfile
 
+    if Path(dst).resolve() == Path(src).resolve():
+        raise BagError(f"{dst}: is the file to recover (write the finished file elsewhere)")
     bag = read_bag(src)
     if bag.profile != "ros2":
         raise BagError(f"{src}: not a ROS 2 recording (MCAP profile {bag.profile!r}, expected 'ros2')")

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core.metrics import listed
 from ..core.plausible import WorldBound, plausible_samples, world_bound
 from ..core.scenario import Scenario, parse_scenario, yaml_load
 from ..core.schema import ScenarioError
@@ -86,8 +87,13 @@ class RecordedRun:
     @property
     def degraded(self) -> list[str]:
         """What makes the recording other than one clean whole run, one phrase each."""
-        out = [f"samples refused: {r}: {why}" for r, why in self.unseen.items()]
-        out += [f"discontinuity: {b}" for b in self.breaks]
+        out = []
+        if self.refused:
+            total = sum(sum(c.values()) for c in self.refused.values())
+            out.append(f"{total} samples refused: " + listed([f"{r}: {why}" for r, why in self.unseen.items()]))
+        out += [f"discontinuity: {b}" for b in self.breaks[:3]]
+        if len(self.breaks) > 3:
+            out.append(f"and {len(self.breaks) - 3} more discontinuities")
         if self.cut:
             out.append(self.cut)
         return out

@@ -392,7 +392,20 @@ BAGS = {
         p, scenario=open(PAPER, "rb").read(),
         channels=[(f"/robot_{i}/odom", "nav_msgs/msg/Odometry", "ros2msg", odometry_schema()) for i in range(6)],
         messages=[(f"/robot_{i}/odom", b"\x00\x01\x00\x00\xff") for i in range(6)]),
+    "odometry all outside the world": lambda p: mcap_file(
+        p, scenario=open(PAPER, "rb").read(),
+        channels=[(f"/robot_{i}/odom", "nav_msgs/msg/Odometry", "ros2msg", odometry_schema()) for i in range(6)],
+        messages=[(f"/robot_{i}/odom", far_odometry(k)) for k in range(3) for i in range(6)]),
 }
+
+
+def far_odometry(k: int) -> bytes:
+    """Serialized odometry 1e300 m away, stamped k * 20 ms."""
+    from rclpy.serialization import serialize_message
+
+    from helpers import odom_msg
+
+    return serialize_message(odom_msg(1e300, 0.0, 0.0, k * 20_000_000))
 
 #: What each command says; ``None``: the command does not need what is missing (recover
 #: and replay take any ROS 2 recording, report and plot a formation run).
@@ -409,6 +422,8 @@ BAG_REASONS = {
     | FORMATION_ONLY,
     "no odometry": {"report": "no odometry of robot_0", "plot": "no odometry of robot_0", **FORMATION_ONLY},
     "odometry bytes damaged": {"report": "cannot be decoded", "plot": "cannot be decoded", **FORMATION_ONLY},
+    "odometry all outside the world": {c: "no common stamps at which every pose is plausible" for c in ("report", "plot")}
+    | FORMATION_ONLY,
 }
 
 

@@ -464,11 +464,13 @@ def test_report_reads_an_unfinished_file_and_says_so(recorded, tmp_path):
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(data[: int(len(data) * 0.6)])  # as if the recorder died there
     r = cli("report", str(cut), "--json")
-    assert r.returncode == 0, r.stderr
+    assert r.returncode == 3, r.stderr  # a part of the planned run: degraded, and said so
     out = json.loads(r.stdout)
     assert len(out["robots"]) == 6
+    end = out["recording"]["covers"][1]
+    assert end < 25.0 and not out["claims"]["convergence"]["pass"] and "cut" in out["claims"]["convergence"]
     table = cli("report", str(cut))
-    assert "file not finished" in table.stdout
+    assert "file not finished" in table.stdout and f"covers 0.00 to {end:.2f} s of the planned 25 s" in table.stdout
     full = json.loads(cli("report", str(bag), "--json").stdout)
     # fewer samples: the run is cut short, so it may not have converged yet
     assert out["robots"][0]["min_clearance"] >= full["robots"][0]["min_clearance"] - 1e-12

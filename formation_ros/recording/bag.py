@@ -366,6 +366,7 @@ class BagContents:
     complete: bool = True  # False when the file ended early (killed writer) or is damaged
     profile: str = ""
     damage: str = ""  # when not complete: what was found where the reading stopped
+    damaged: bool = False  # that was damage, not the end of a cut file
 
     @property
     def scenario_text(self) -> str | None:
@@ -440,18 +441,22 @@ def read_bag(path: str | Path) -> BagContents:
             if not out.profile and not out.channels:
                 raise BagError(f"{p}: not an MCAP file ({type(err).__name__}: {str(err)[:200]})") from None
             out.complete = False
-            out.damage = _damage(err)
+            out.damaged, out.damage = _damage(err)
     return out
 
 
-def _damage(err: Exception) -> str:
-    """What a reading that stopped early found there, in a few words."""
+def _damage(err: Exception) -> tuple[bool, str]:
+    """``(damaged, what)``: whether a reading that stopped early found damage rather than
+    the end of a cut file, and what, in a few words."""
     from mcap.exceptions import EndOfFile
+    from mcap.records import DataEnd
 
     if isinstance(err, (EndOfFile, EOFError, struct.error)):
-        return "the file ends inside a record (recorder killed?)"
+        return False, "the file ends inside a record (recorder killed?)"
+    if isinstance(getattr(err, "record", None), DataEnd):
+        return True, "the data section's CRC does not match: a record outside the chunks (scenario, metadata) is damaged"
     text = " ".join(str(err).split())[:120]
-    return f"damaged there ({type(err).__name__}: {text})" if text else f"damaged there ({type(err).__name__})"
+    return True, f"damaged there ({type(err).__name__}{': ' + text if text else ''}); read up to there"
 
 
 def recover(src: str | Path, dst: str | Path) -> tuple[int, bool]:

@@ -87,7 +87,7 @@ class RecordedRun:
     @property
     def degraded(self) -> list[str]:
         """What makes the recording other than one clean whole run, one phrase each."""
-        out = []
+        out = [f"file damaged: {self.bag.damage}"] if self.bag.damaged else []
         if self.refused:
             total = sum(sum(c.values()) for c in self.refused.values())
             out.append(f"{total} samples refused: " + listed([f"{r}: {why}" for r, why in self.unseen.items()]))

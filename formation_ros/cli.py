@@ -251,7 +251,7 @@ def _cmd_report(args) -> int:
                  f"{args.bag}: {len(run.names)} robots, covers {start:.2f} to {end:.2f} s of the planned "
                  f"{run.scenario.duration:g} s, recorded {run.mode} (formation_ros {run.version}), "
                  f"{len(run.bag.messages)} messages"
-                 + ("" if run.bag.complete else f", file not finished: {run.bag.damage}")
+                 + ("" if run.bag.complete or run.bag.damaged else f", file not finished: {run.bag.damage}")
                  + (f", DEGRADED: {'; '.join(degraded)}" if degraded else ""), {"recording": recording})
     if args.strict and not report.passed:
         return 1

@@ -557,11 +557,13 @@ def test_run_no_visualize_records_no_markers(paper_path, tmp_path, domain_id):
 
 # -- recordings scored honestly: refused samples, a cut end, a restarted simulator -----------
 
-def write_odometry_bag(path, scenario, stamps_ns, poses, mode="lockstep", chunk_size=1024 * 1024, extra=()):
+def write_odometry_bag(path, scenario, stamps_ns, poses, mode="lockstep", chunk_size=1024 * 1024, extra=(),
+                       extra_last=False):
     """A formation recording written with the package's BagWriter, no ROS graph: the
     scenario inside, each robot's odometry ``poses (T, n, 3)`` stamped ``stamps_ns (T,)``
-    (a NaN pose is sent as NaN fields), then ``extra`` ``(topic, stamp_ns, (x, y, th))``
-    messages (a second publisher on a robot's topic)."""
+    (a NaN pose is sent as NaN fields), with ``extra`` ``(topic, stamp_ns, (x, y, th))``
+    messages (a second publisher on a robot's topic) in stamp order, or after the rest
+    with ``extra_last``."""
     from rclpy.serialization import serialize_message
 
     from formation_ros.recording.bag import BagWriter
@@ -574,7 +576,9 @@ def write_odometry_bag(path, scenario, stamps_ns, poses, mode="lockstep", chunk_
         w.add_channel(f"/{r}/odom", "nav_msgs/msg/Odometry")
     msgs = [(int(ns), f"/{r}/odom", tuple(poses[k, i])) for k, ns in enumerate(stamps_ns)
             for i, r in enumerate(scenario.names)]
-    for ns, topic, (x, y, th) in sorted(msgs + [(int(ns), t, p) for t, ns, p in extra], key=lambda m: m[0]):
+    more = [(int(ns), t, p) for t, ns, p in extra]
+    for ns, topic, (x, y, th) in (sorted(msgs, key=lambda m: m[0]) + more if extra_last
+                                  else sorted(msgs + more, key=lambda m: m[0])):
         m = odom_msg(0.0, 0.0, 0.0, ns)
         m.pose.pose.position.x, m.pose.pose.position.y = float(x), float(y)
         if math.isnan(th):
@@ -708,3 +712,42 @@ def test_a_restarted_simulator_is_named_as_a_discontinuity(paper, headless, tmp_
     assert rec["claims"]["convergence"]["pass"] is True  # the second run's end is in the file
     for a, b in zip(rec["robots"], live.to_dict()["robots"]):
         assert a["min_clearance"] == pytest.approx(b["min_clearance"], abs=1e-12)
+
+
+def test_out_of_order_conflicting_and_missing_samples_are_refused_and_named(paper, headless, tmp_path):
+    stamps, poses, _ = headless
+    extra = [("/robot_0/odom", int(stamps[100]), tuple(poses[100, 0] + [0.01, 0.0, 0.0])),  # a second pose at a stamp
+             ("/robot_5/odom", int(stamps[3]), tuple(poses[3, 5]))]  # the same stamp, the same pose: resent
+    code, table, rec, _ = report_of(write_odometry_bag(tmp_path / "odd.mcap", paper, stamps, poses, extra=extra))
+    assert code == 3 and rec["recording"]["refused"] == {"robot_0": {"conflict": 1}}
+    late = [("/robot_1/odom", int(stamps[5]) + 1_000_000, tuple(poses[5, 1]))]  # arrives after the last one
+    code, table, rec, _ = report_of(write_odometry_bag(tmp_path / "late.mcap", paper, stamps, poses, extra=late,
+                                                       extra_last=True))
+    assert rec["recording"]["refused"] == {"robot_1": {"late": 1}}
+    assert "robot_1: 1 stamped before its previous one (from t = 0.10 s)" in table
+    keep = np.ones(len(stamps), dtype=bool)
+    keep[200] = False
+    holes = write_odometry_bag(tmp_path / "holes.mcap", paper, stamps[keep], poses[keep],
+                               extra=[(f"/robot_{i}/odom", int(stamps[200]), tuple(poses[200, i])) for i in (0, 1, 2)])
+    code, table, rec, _ = report_of(holes)
+    assert code == 3 and rec["recording"]["refused"] == {f"robot_{i}": {"absent": 1} for i in (3, 4, 5)}
+    assert "robot_3: 1 missing (no odometry at an instant the others have) (from t = 4.00 s)" in table
+    assert not any(c["pass"] for c in rec["claims"].values())
+
+
+def test_a_damaged_scenario_is_found_and_recover_says_what_it_was_made_from(paper, headless, tmp_path):
+    from formation_ros.recording.bag import recover
+
+    stamps, poses, _ = headless
+    bag = write_odometry_bag(tmp_path / "ok.mcap", paper, stamps, poses)
+    data = bytearray(bag.read_bytes())
+    i = data.index(b"circle_radius: 0.1") + len("circle_radius: 0.")
+    data[i] = ord("2")  # the claims would now be judged on l = 0.2 m
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    code, table, rec, _ = report_of(bad)
+    assert code == 3 and "DEGRADED: file damaged: the data section's CRC does not match" in table.splitlines()[0]
+    fixed = tmp_path / "fixed.mcap"
+    recover(bad, fixed)
+    code, table, rec, _ = report_of(fixed)
+    assert code == 3 and "recovered from a damaged file: the data section's CRC does not match" in table

@@ -106,3 +106,38 @@ def test_scoring_a_real_run_is_unchanged_by_the_sweep(paper):
     dist, who = separations(q)
     ref, ref_who = every_pair(q)
     assert np.array_equal(dist, ref) and np.array_equal(who, ref_who)
+
+
+def side_changes_by_robot(q, target, centers):
+    """The reference: each robot's nonzero sides in order, their sign changes counted."""
+    total = np.zeros(q.shape[1], dtype=int)
+    for o in centers:
+        to_o = o - target
+        side = np.sign(to_o[0] * (q[..., 1] - target[1]) - to_o[1] * (q[..., 0] - target[0]))
+        for i in range(q.shape[1]):
+            s = side[:, i][side[:, i] != 0]
+            total[i] += int(np.count_nonzero(s[1:] != s[:-1]))
+    return total
+
+
+@settings(max_examples=100, deadline=None)
+@given(arrays(float, st.tuples(st.integers(1, 12), st.integers(1, 5), st.just(2)), elements=st.integers(-2, 2).map(float)),
+       arrays(float, st.tuples(st.integers(1, 3), st.just(2)), elements=st.integers(-2, 2).map(float)))
+def test_side_changes_count_as_robot_by_robot(q, centers):
+    from formation_ros.core.metrics import _side_changes
+
+    target = np.array([0.5, 0.0])
+    assert np.array_equal(_side_changes(q, target, centers), side_changes_by_robot(q, target, centers))
+
+
+def test_many_obstacles_score_in_time_linear_in_their_count(paper):
+    import dataclasses
+
+    rng = np.random.default_rng(5)
+    m = 2000
+    law = dataclasses.replace(paper.law, obstacle_centers=rng.uniform(5, 50, (m, 2)), obstacle_radii=np.full(m, 0.1))
+    q = rng.uniform(-1, 1, (100, 50, 2))
+    t0 = time.process_time()
+    rep = score(np.arange(100) * 0.02, q, [f"r{i}" for i in range(50)], law, 0.2)
+    assert time.process_time() - t0 < 20.0  # measured: about 1.5 s of CPU
+    assert all(len(r.clearances) == m for r in rep.robots)

@@ -40,6 +40,7 @@ __all__ = [
 SEPARATOR = "=" * 80
 SCENARIO_ATTACHMENT = "scenario.yaml"
 METADATA_NAME = "formation_ros"
+RECOVERED = "formation_ros_recovered"  # metadata of a file recover wrote from an unfinished or damaged one
 ROSBAG2_METADATA = "rosbag2"  # the record rosbag2's MCAP plugin reads back (ros2 bag info)
 ROSBAG2_METADATA_VERSION = 9  # rosbag2_storage::BagMetadata::version in jazzy
 #: The distribution recorded in the metadata: ROS_DISTRO when set, else the one the
@@ -249,7 +250,8 @@ class BagWriter:
             self._file: BinaryIO = open(self.path, "wb")
         except OSError as err:
             raise BagError(f"{self.path}: cannot write ({err.strerror or err})") from None
-        self._writer = Writer(self._file, chunk_size=chunk_size, compression=comp[compression])
+        self._writer = Writer(self._file, chunk_size=chunk_size, compression=comp[compression],
+                              enable_data_crcs=True)  # a damaged scenario or metadata record is found
         self._writer.start(profile="ros2", library=f"formation_ros {__version__}")
         self.ros_distro = ros_distro
         self._schemas: dict[str, int] = {}
@@ -461,7 +463,10 @@ def _damage(err: Exception) -> tuple[bool, str]:
 
 def recover(src: str | Path, dst: str | Path) -> tuple[int, bool]:
     """Copy every readable record of ``src`` (e.g. a file whose recorder was killed) into
-    a finished, indexed ``dst``.  Returns ``(messages, src_was_complete)``."""
+    a finished, indexed ``dst``; from an unfinished or damaged ``src``, ``dst`` holds a
+    metadata record ``formation_ros_recovered`` saying so (``source``, ``damage``,
+    ``damaged``), which ``report`` names.  Never writes over ``src``.  Returns
+    ``(messages, src_was_complete)``."""
     import os
     import tempfile
 
@@ -487,6 +492,8 @@ def recover(src: str | Path, dst: str | Path) -> tuple[int, bool]:
             for name, data in bag.metadata.items():
                 if name != ROSBAG2_METADATA:  # the writer writes its own, complete one
                     w.metadata(name, data)
+            if not bag.complete:  # the finished file still says what it was made from
+                w.metadata(RECOVERED, {"source": str(src), "damage": bag.damage, "damaged": str(bag.damaged).lower()})
             for m in bag.messages:
                 w.write(m.topic, m.data, m.log_time, m.publish_time)
         except BagError as err:

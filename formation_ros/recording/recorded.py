@@ -17,7 +17,7 @@ from ..core.scenario import Scenario, parse_scenario, yaml_load
 from ..core.schema import ScenarioError
 from ..core.stamps import stamp_ns
 from ..core.unicycle import planar_pose
-from .bag import METADATA_NAME, BagContents, BagError, read_bag
+from .bag import METADATA_NAME, RECOVERED, BagContents, BagError, read_bag
 
 __all__ = ["RecordedRun", "load_recorded_run", "decoder", "scenario_bound", "REFUSED", "GAP_PERIODS"]
 
@@ -88,6 +88,9 @@ class RecordedRun:
     def degraded(self) -> list[str]:
         """What makes the recording other than one clean whole run, one phrase each."""
         out = [f"file damaged: {self.bag.damage}"] if self.bag.damaged else []
+        recovered = self.bag.metadata.get(RECOVERED, {})
+        if recovered.get("damaged") == "true":
+            out.append(f"recovered from a damaged file: {recovered.get('damage', '?')}")
         if self.refused:
             total = sum(sum(c.values()) for c in self.refused.values())
             out.append(f"{total} samples refused: " + listed([f"{r}: {why}" for r, why in self.unseen.items()]))

@@ -69,7 +69,7 @@ def test_ten_thousand_robots_score_in_bounded_time_with_progress(paper):
     t0 = time.process_time()
     rep = score(np.arange(T) * 0.02, q, [f"r{i}" for i in range(n)], paper.law, 0.2, progress=lambda d, t: seen.append(d))
     took = time.process_time() - t0
-    assert took < 20.0, took  # measured: about 1.5 s of CPU
+    assert took < 20.0, took  # measured: about 2 s
     assert seen[-1] == T and seen == sorted(seen)
     assert len(rep.robots) == n and all(math.isfinite(r.min_separation) for r in rep.robots)
 
@@ -139,5 +139,5 @@ def test_many_obstacles_score_in_time_linear_in_their_count(paper):
     q = rng.uniform(-1, 1, (100, 50, 2))
     t0 = time.process_time()
     rep = score(np.arange(100) * 0.02, q, [f"r{i}" for i in range(50)], law, 0.2)
-    assert time.process_time() - t0 < 20.0  # measured: about 1.5 s of CPU
+    assert time.process_time() - t0 < 20.0  # measured: about 1 s
     assert all(len(r.clearances) == m for r in rep.robots)

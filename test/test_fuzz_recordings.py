@@ -21,7 +21,7 @@ from formation_ros.cli import main
 from formation_ros.core.simulation import simulate
 from formation_ros.recording.bag import BagError, read_bag, recover
 from formation_ros.recording.recorded import load_recorded_run
-from test_record import write_odometry_bag
+from helpers import write_odometry_bag
 
 
 @pytest.fixture(scope="module")

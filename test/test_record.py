@@ -1,6 +1,5 @@
 """Recording, independent readers, report, replay, SIGTERM/SIGKILL of the recorder."""
 import json
-import math
 import os
 import signal
 import subprocess
@@ -12,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from helpers import poll
+from helpers import poll, write_odometry_bag
 
 from formation_ros.recording.bag import read_bag
 from formation_ros.core.metrics import score_poses
@@ -556,42 +555,6 @@ def test_run_no_visualize_records_no_markers(paper_path, tmp_path, domain_id):
 
 
 # -- recordings scored honestly: refused samples, a cut end, a restarted simulator -----------
-
-def write_odometry_bag(path, scenario, stamps_ns, poses, mode="lockstep", chunk_size=1024 * 1024, extra=(),
-                       extra_last=False):
-    """A formation recording written with the package's BagWriter, no ROS graph: the
-    scenario inside, each robot's odometry ``poses (T, n, 3)`` stamped ``stamps_ns (T,)``
-    (a NaN pose is sent as NaN fields), with ``extra`` ``(topic, stamp_ns, (x, y, th))``
-    messages (a second publisher on a robot's topic) in stamp order, or after the rest
-    with ``extra_last``."""
-    from rclpy.serialization import serialize_message
-
-    from formation_ros.recording.bag import BagWriter
-    from helpers import odom_msg
-
-    w = BagWriter(path, chunk_size=chunk_size)
-    w.attach("scenario.yaml", scenario.text.encode(), "application/yaml", 0)
-    w.metadata("formation_ros", {"version": "test", "mode": mode})
-    for r in scenario.names:
-        w.add_channel(f"/{r}/odom", "nav_msgs/msg/Odometry")
-    msgs = [(int(ns), f"/{r}/odom", tuple(poses[k, i])) for k, ns in enumerate(stamps_ns)
-            for i, r in enumerate(scenario.names)]
-    more = [(int(ns), t, p) for t, ns, p in extra]
-    for ns, topic, (x, y, th) in (sorted(msgs, key=lambda m: m[0]) + more if extra_last
-                                  else sorted(msgs + more, key=lambda m: m[0])):
-        m = odom_msg(0.0, 0.0, 0.0, ns)
-        m.pose.pose.position.x, m.pose.pose.position.y = float(x), float(y)
-        if math.isnan(th):
-            m.pose.pose.orientation.w = math.nan
-        else:
-            from formation_ros.core.unicycle import yaw_to_quaternion
-
-            o = m.pose.pose.orientation
-            o.x, o.y, o.z, o.w = yaw_to_quaternion(th)
-        w.write(topic, serialize_message(m), ns)
-    w.close()
-    return path
-
 
 @pytest.fixture(scope="module")
 def headless(paper):

@@ -41,7 +41,8 @@ REFUSED = {"nonfinite": "non-finite", "bound": "outside the world bound", "jump"
 class RecordedRun:
     """``times (K,)`` s and ``poses (K, n, 3)`` at the odometry instants at which every
     robot has an accepted sample; ``bag`` has everything else.  Times are the simulated
-    time in lock-step (the stamps), from the first odometry stamp in real time.
+    time in lock-step (the stamps), in real time from the first odometry stamp with a pose
+    inside the world bound.
 
     What the recording does not show: ``refused`` (robot -> reason (:data:`REFUSED`) ->
     count of samples refused) and ``first_refused`` (robot -> the time of its first);
@@ -162,30 +163,38 @@ def load_recorded_run(path: str | Path) -> RecordedRun:
             if pose is not None:
                 poses[row[ns], i] = pose
     lockstep = bag.metadata.get(METADATA_NAME, {}).get("mode", scenario.mode) == "lockstep"
-    t_all = (stamps if lockstep else stamps - stamps[0]) * 1e-9
     bound = scenario_bound(scenario)
+    # real time: from the first instant with a pose inside the world (not an early stamp of nonsense)
+    inside = bound.inside(poses[..., :2]).any(axis=1)
+    origin = 0 if lockstep else int(stamps[np.argmax(inside)])
+    t_all = (stamps - origin) * 1e-9
     verdicts, breaks, piece = _judge(t_all, poses, present, names, scenario, bound)
     accepted = (verdicts == "ok") | (verdicts == "rebased")
     scored = np.nonzero(accepted.all(axis=1))[0]
     if not len(scored):
         raise BagError(f"{path}: the robots' odometry has no common stamps at which every pose is plausible")
-    # missing where another robot has a sample; an instant only refused samples have (a
-    # foreign publisher's stamps) is no robot's missing sample
-    seen = np.broadcast_to(accepted.any(axis=1)[:, None], present.shape)
-    verdicts[~present & seen] = "absent"
-    verdicts[~present & ~seen] = "ok"
-    for i, r in enumerate(names):
-        bad = np.nonzero(~accepted[:, i] & (verdicts[:, i] != "ok"))[0]
-        for why in verdicts[bad, i]:
-            refused.setdefault(r, {}).setdefault(why, 0)
-            refused[r][why] += 1
-        if len(bad):
-            first[i] = min(first[i], int(stamps[bad[0]]))
-    origin = 0 if lockstep else int(stamps[0])
+    _tally(verdicts, accepted, present, stamps, names, refused, first)
     first_refused = {r: (first[i] - origin) * 1e-9 for i, r in enumerate(names) if r in refused}
     refused = {r: refused[r] for r in names if r in refused}
     return RecordedRun(scenario, t_all[scored], poses[scored], names, bag, str(path), refused, first_refused,
                        tuple(breaks), piece[scored][1:] == piece[scored][:-1], bound)
+
+
+def _tally(verdicts: np.ndarray, accepted: np.ndarray, present: np.ndarray, stamps: np.ndarray, names,
+           refused: dict, first: list[int]) -> None:
+    """Add the samples the verdicts refuse to ``refused`` (robot -> reason -> count) and
+    each robot's first refused stamp to ``first``.  A robot without a sample at an instant
+    another robot has is ``absent``; an instant only refused samples have (a foreign
+    publisher's own stamps) is no robot's missing sample."""
+    seen = np.broadcast_to(accepted.any(axis=1)[:, None], present.shape)
+    verdicts = np.where(~present, np.where(seen, "absent", "ok"), verdicts)
+    for i, r in enumerate(names):
+        bad = np.nonzero(~accepted[:, i] & (verdicts[:, i] != "ok"))[0]
+        for why in verdicts[bad, i]:
+            counts = refused.setdefault(r, {})
+            counts[why] = counts.get(why, 0) + 1
+        if len(bad):
+            first[i] = min(first[i], int(stamps[bad[0]]))
 
 
 def _odometry(bag: BagContents, names: tuple[str, ...], path: str) -> tuple[list[dict], dict, list[int]]:

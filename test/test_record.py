@@ -400,7 +400,8 @@ def test_processes_run_with_bag_then_report_gives_the_same_json(paper_path, tmp_
     assert live.returncode == 0, live.stderr
     assert "recorder: wrote" in live.stderr
     rec = cli("report", str(bag), "--json")
-    assert rec.returncode == 0, rec.stderr
+    # exit 3 names what the recording lacks (e.g. odometry the recorder did not get)
+    assert rec.returncode == 0, (rec.stderr, json.loads(rec.stdout)["recording"]["degraded"] if rec.stdout else "")
     # `run` shows the run: the agent processes publish their markers, the recorder has them
     contents = read_bag(bag)
     assert {"/formation/scene", "/formation/markers", "/robot_4/trail", "/diagnostics"} <= set(contents.channels)

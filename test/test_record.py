@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from helpers import poll
+from helpers import poll, write_odometry_bag
 
 from formation_ros.recording.bag import read_bag
 from formation_ros.core.metrics import score_poses
@@ -402,7 +402,8 @@ def test_processes_run_with_bag_then_report_gives_the_same_json(paper_path, tmp_
     assert live.returncode == 0, live.stderr
     assert "recorder: wrote" in live.stderr
     rec = cli("report", str(bag), "--json")
-    assert rec.returncode == 0, rec.stderr
+    # exit 3 names what the recording lacks (e.g. odometry the recorder did not get)
+    assert rec.returncode == 0, (rec.stderr, json.loads(rec.stdout)["recording"]["degraded"] if rec.stdout else "")
     # `run` shows the run: the agent processes publish their markers, the recorder has them
     contents = read_bag(bag)
     assert {"/formation/scene", "/formation/markers", "/robot_4/trail", "/diagnostics"} <= set(contents.channels)
@@ -465,11 +466,13 @@ def test_report_reads_an_unfinished_file_and_says_so(recorded, tmp_path):
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(data[: int(len(data) * 0.6)])  # as if the recorder died there
     r = cli("report", str(cut), "--json")
-    assert r.returncode == 0, r.stderr
+    assert r.returncode == 3, r.stderr  # a part of the planned run: degraded, and said so
     out = json.loads(r.stdout)
     assert len(out["robots"]) == 6
+    end = out["recording"]["covers"][1]
+    assert end < 25.0 and not out["claims"]["convergence"]["pass"] and "cut" in out["claims"]["convergence"]
     table = cli("report", str(cut))
-    assert "file not finished" in table.stdout
+    assert "file not finished" in table.stdout and f"covers 0.00 to {end:.2f} s of the planned 25 s" in table.stdout
     full = json.loads(cli("report", str(bag), "--json").stdout)
     # fewer samples: the run is cut short, so it may not have converged yet
     assert out["robots"][0]["min_clearance"] >= full["robots"][0]["min_clearance"] - 1e-12
@@ -552,3 +555,165 @@ def test_run_no_visualize_records_no_markers(paper_path, tmp_path, domain_id):
     channels = set(read_bag(bag).channels)
     assert "/diagnostics" in channels and "/robot_0/odom" in channels  # diagnostics stay (default on)
     assert not channels & {"/formation/scene", "/formation/markers", "/robot_0/trail", "/robot_0/target_distance"}
+
+
+# -- recordings scored honestly: refused samples, a cut end, a restarted simulator -----------
+
+@pytest.fixture(scope="module")
+def headless(paper):
+    """The paper scenario headless, at the odometry instants: (stamps ns, poses), and its scores."""
+    from formation_ros.core.simulation import simulate
+
+    tr = simulate(paper)
+    k = paper.substeps
+    stamps = np.round(tr.times[::k] * 1e9).astype(np.int64)
+    return stamps, tr.poses[::k], score_poses(tr.times[::k], tr.poses[::k], tr.names, paper)
+
+
+def report_of(bag):
+    from formation_ros.cli import main
+
+    import contextlib
+    import io
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main(["report", str(bag), "-q"])
+    table = out.getvalue()
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        assert main(["report", str(bag), "--json", "-q"]) == code
+    return code, table, json.loads(out.getvalue()), err.getvalue()
+
+
+def test_a_clean_bag_reports_the_headless_scores_and_covers_the_whole_run(paper, headless, tmp_path):
+    stamps, poses, live = headless
+    code, table, rec, err = report_of(write_odometry_bag(tmp_path / "clean.mcap", paper, stamps, poses))
+    assert code == 0 and err == ""
+    assert "covers 0.00 to 25.00 s of the planned 25 s" in table.splitlines()[0] and "DEGRADED" not in table
+    assert rec["recording"]["refused"] == {} and rec["recording"]["degraded"] == []
+    assert {k: c["pass"] for k, c in rec["claims"].items()} == {k: c["pass"] for k, c in live.claims.items()}
+    for a, b in zip(rec["robots"], live.to_dict()["robots"]):
+        assert a["min_clearance"] == pytest.approx(b["min_clearance"], abs=1e-12)
+        assert a["convergence_time"] == b["convergence_time"]
+
+
+def test_nan_odometry_is_named_per_robot_and_no_claim_passes_over_it(paper, headless, tmp_path):
+    """The issue's bag: NaN odometry from 0.22 s on.  Before, it was scored as a clean 0.20 s
+    run, every claim PASS and the dropped samples unmentioned."""
+    stamps, poses, _ = headless
+    bad = poses.copy()
+    bad[11:, 1] = np.nan  # robot_1 from t = 0.22 s
+    bad[40:, 4, 0] = np.nan  # robot_4 from t = 0.80 s
+    code, table, rec, err = report_of(write_odometry_bag(tmp_path / "nan.mcap", paper, stamps, bad))
+    assert code == 3
+    head = table.splitlines()[0]
+    assert "robot_1: 1240 non-finite (from t = 0.22 s)" in head and "robot_4: 1211 non-finite (from t = 0.80 s)" in head
+    assert "covers 0.00 to 0.20 s of the planned 25 s" in head
+    assert rec["recording"]["refused"] == {"robot_1": {"nonfinite": 1240}, "robot_4": {"nonfinite": 1211}}
+    assert rec["recording"]["first_refused"] == {"robot_1": pytest.approx(0.22), "robot_4": pytest.approx(0.80)}
+    assert rec["claims"] and not any(c["pass"] for c in rec["claims"].values())
+    assert all(c["unseen"] == ["robot_1", "robot_4"] for c in rec["claims"].values())
+    assert "PASS" not in table and "not every sample was seen: robot_1: 1240 non-finite" in table
+
+
+def test_implausible_odometry_is_refused_by_the_agents_rules(paper, headless, tmp_path):
+    """A second publisher on /robot_2/odom (its own stamps, poses far away) and poses beyond
+    the world bound: refused, counted, named; the rest is scored."""
+    stamps, poses, _ = headless
+    bad = poses.copy()
+    bad[600, 3, :2] = 1e300  # outside the world bound
+    foreign = [("/robot_2/odom", int(ns) + 5_000_000, (2.0, 2.0, 0.0)) for ns in stamps[::5]]
+    code, table, rec, _ = report_of(write_odometry_bag(tmp_path / "two.mcap", paper, stamps, bad, extra=foreign))
+    assert code == 3
+    assert rec["recording"]["refused"] == {"robot_2": {"jump": 251}, "robot_3": {"bound": 1}}
+    assert "robot_3: 1 outside the world bound (from t = 12.00 s)" in table.splitlines()[0]
+    assert not any(c["pass"] for c in rec["claims"].values())
+    assert rec["robots"][3]["final_radius_error"] < 1e-3  # the plausible samples are scored
+
+
+def test_a_cut_recording_says_what_it_covers_and_the_end_claims_fail(paper, headless, tmp_path):
+    stamps, poses, live = headless
+    bag = write_odometry_bag(tmp_path / "full.mcap", paper, stamps, poses, chunk_size=20_000)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(bag.read_bytes()[: int(bag.stat().st_size * 0.5)])
+    code, table, rec, _ = report_of(cut)
+    assert code == 3
+    end = rec["recording"]["covers"][1]
+    assert 5.0 < end < 20.0 and f"covers 0.00 to {end:.2f} s of the planned 25 s" in table
+    assert "file not finished" in table
+    for name in ("convergence",):
+        assert not rec["claims"][name]["pass"]
+        assert rec["claims"][name]["cut"] == f"the samples scored end at {end:.2f} s of the planned 25 s"
+    # the claims over every instant are judged on the part recorded, as the headless run's are
+    for name in ("obstacle_clearance", "lyapunov", "side_of_line"):
+        assert rec["claims"][name]["pass"] == live.claims[name]["pass"] is True
+    fixed = tmp_path / "fixed.mcap"
+    from formation_ros.recording.bag import recover
+
+    recover(cut, fixed)
+    code2, table2, rec2, _ = report_of(fixed)
+    assert code2 == 3 and rec2["recording"]["covers"] == rec["recording"]["covers"] and "not finished" not in table2
+
+
+def test_a_restarted_simulator_is_named_as_a_discontinuity(paper, headless, tmp_path):
+    """Real-time stamps: 12 s of the run, no odometry for 3 s, then the run again from the
+    start poses (a simulator restarted from scratch)."""
+    stamps, poses, live = headless
+    base = 1_700_000_000 * 10**9
+    first = stamps[:601]  # 0 to 12 s
+    again = stamps + first[-1] + 3 * 10**9
+    bag = write_odometry_bag(tmp_path / "restart.mcap", paper, np.r_[first, again] + base,
+                             np.r_[poses[:601], poses], mode="realtime")
+    code, table, rec, _ = report_of(bag)
+    assert code == 3
+    (line,) = rec["recording"]["discontinuities"]
+    assert line == ("no odometry from 12.00 to 15.00 s, then robot_0, robot_1 and 4 other robots back at "
+                    "their start poses (the simulator restarted?)")
+    assert "DEGRADED: discontinuity: no odometry from 12.00 to 15.00 s" in table.splitlines()[0]
+    assert rec["recording"]["refused"] == {}
+    # judged within each piece: Theorem 1 holds in both, as in the headless run, and is said so
+    assert rec["claims"]["lyapunov"]["pass"] is True and "within each of the 2 continuous parts" in table
+    assert rec["claims"]["side_of_line"]["pass"] is True
+    assert rec["claims"]["convergence"]["pass"] is True  # the second run's end is in the file
+    for a, b in zip(rec["robots"], live.to_dict()["robots"]):
+        assert a["min_clearance"] == pytest.approx(b["min_clearance"], abs=1e-12)
+
+
+def test_out_of_order_conflicting_and_missing_samples_are_refused_and_named(paper, headless, tmp_path):
+    stamps, poses, _ = headless
+    extra = [("/robot_0/odom", int(stamps[100]), tuple(poses[100, 0] + [0.01, 0.0, 0.0])),  # a second pose at a stamp
+             ("/robot_5/odom", int(stamps[3]), tuple(poses[3, 5]))]  # the same stamp, the same pose: resent
+    code, table, rec, _ = report_of(write_odometry_bag(tmp_path / "odd.mcap", paper, stamps, poses, extra=extra))
+    assert code == 3 and rec["recording"]["refused"] == {"robot_0": {"conflict": 1}}
+    late = [("/robot_1/odom", int(stamps[5]) + 1_000_000, tuple(poses[5, 1]))]  # arrives after the last one
+    code, table, rec, _ = report_of(write_odometry_bag(tmp_path / "late.mcap", paper, stamps, poses, extra=late,
+                                                       extra_last=True))
+    assert rec["recording"]["refused"] == {"robot_1": {"late": 1}}
+    assert "robot_1: 1 stamped before its previous one (from t = 0.10 s)" in table
+    keep = np.ones(len(stamps), dtype=bool)
+    keep[200] = False
+    holes = write_odometry_bag(tmp_path / "holes.mcap", paper, stamps[keep], poses[keep],
+                               extra=[(f"/robot_{i}/odom", int(stamps[200]), tuple(poses[200, i])) for i in (0, 1, 2)])
+    code, table, rec, _ = report_of(holes)
+    assert code == 3 and rec["recording"]["refused"] == {f"robot_{i}": {"absent": 1} for i in (3, 4, 5)}
+    assert "robot_3: 1 missing (no odometry at an instant the others have) (from t = 4.00 s)" in table
+    assert not any(c["pass"] for c in rec["claims"].values())
+
+
+def test_a_damaged_scenario_is_found_and_recover_says_what_it_was_made_from(paper, headless, tmp_path):
+    from formation_ros.recording.bag import recover
+
+    stamps, poses, _ = headless
+    bag = write_odometry_bag(tmp_path / "ok.mcap", paper, stamps, poses)
+    data = bytearray(bag.read_bytes())
+    i = data.index(b"circle_radius: 0.1") + len("circle_radius: 0.")
+    data[i] = ord("2")  # the claims would now be judged on l = 0.2 m
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    code, table, rec, _ = report_of(bad)
+    assert code == 3 and "DEGRADED: file damaged: the data section's CRC does not match" in table.splitlines()[0]
+    fixed = tmp_path / "fixed.mcap"
+    recover(bad, fixed)
+    code, table, rec, _ = report_of(fixed)
+    assert code == 3 and "recovered from a damaged file: the data section's CRC does not match" in table

@@ -258,7 +258,7 @@ def plan_nodes(scenario: Scenario, mode: str, bag: str | None = None, simulator:
         nodes.append(NodeSpec("agent", f"/{name}", agent, remaps))
     if simulator:
         listeners = odom_listeners(scenario, shared_feed, opts.relayed)
-        sim = {"mode": mode}
+        sim = {"mode": mode, "resume_wait": 0.0}  # its agents start with it: nothing to resume
         if listeners > 1:  # start once every agent listens to every robot it uses
             sim.update(min_odom_subscribers=listeners)
         if bag is not None:  # start once the recorder has matched everything, and it the simulator

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from formation_ros.core.law import control_point
-from formation_ros.core.metrics import NAME_WIDTH, NUMBER_WIDTH, RobotScore, Report, score, separations
+from formation_ros.core.metrics import NAME_WIDTH, NUMBER_WIDTH, PAIRS_MAX, RobotScore, Report, _nearest, score, separations
 
 
 def every_pair(q):
@@ -30,8 +30,11 @@ coordinate = st.one_of(st.integers(-3, 3).map(float),  # ties and points stacked
 @settings(max_examples=200, deadline=None)
 @given(arrays(float, st.tuples(st.integers(1, 3), st.integers(2, 40), st.just(2)), elements=coordinate))
 def test_the_sweep_equals_every_pair_exactly(q):
-    dist, who = separations(q)
     ref, ref_who = every_pair(q)
+    for t in range(len(q)):  # the sweep itself (separations takes every pair below PAIRS_MAX robots)
+        dist, who = _nearest(q[t])
+        assert np.array_equal(dist, ref[t]) and np.array_equal(who, ref_who[t])
+    dist, who = separations(q)
     assert np.array_equal(dist, ref) and np.array_equal(who, ref_who)
 
 
@@ -39,6 +42,7 @@ def test_the_sweep_equals_every_pair_exactly(q):
 def test_the_sweep_equals_every_pair_on_shapes_robots_take(shape):
     rng = np.random.default_rng(7)
     n = 600
+    assert n > PAIRS_MAX  # separations sweeps these
     th = rng.uniform(0, 2 * np.pi, n)
     p = {"uniform": rng.uniform(-5, 5, (n, 2)), "circle": 0.1 * np.c_[np.cos(th), np.sin(th)],
          "line": np.c_[np.full(n, 3.0), rng.uniform(-1, 1, n)],

@@ -289,11 +289,18 @@ def _nearest(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return best, who
 
 
+#: Up to this many robots, :func:`separations` measures every pair (vectorised over samples,
+#: ``PAIRS_BLOCK`` distances a call); beyond, each sample is a sweep (:func:`_nearest`).
+PAIRS_MAX = 64
+PAIRS_BLOCK = 1 << 21
+
+
 def separations(q: np.ndarray, progress: Callable[[int, int], None] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """``(min distance to any other robot (T, n), index of that robot (T, n))`` for control
     points ``q (T, n, 2)`` (m); ``inf`` and -1 with one robot, NaN and -1 for every robot
-    at a sample where a control point is not finite.  Each sample is a sweep
-    (:func:`_nearest`), not every pair: 10 000 robots take milliseconds a sample.
+    at a sample where a control point is not finite.  Up to :data:`PAIRS_MAX` robots every
+    pair, many samples at once; beyond, each sample is a sweep (:func:`_nearest`), not
+    every pair: 10 000 robots take milliseconds a sample.  Both give the same numbers.
     ``progress(done, total)`` is called as samples are done."""
     T, n = q.shape[:2]
     dist = np.full((T, n), np.inf)
@@ -302,6 +309,19 @@ def separations(q: np.ndarray, progress: Callable[[int, int], None] | None = Non
         return dist, who
     finite = np.isfinite(q).all(axis=(1, 2))
     dist[~finite] = np.nan
+    if n <= PAIRS_MAX:  # few robots: every pair at once, many samples a numpy call (the same numbers)
+        rows = np.nonzero(finite)[0]
+        step = max(1, PAIRS_BLOCK // (n * n))
+        for k in range(0, len(rows), step):
+            t = rows[k:k + step]
+            d = q[t][:, :, None, :] - q[t][:, None, :, :]
+            r = np.hypot(d[..., 0], d[..., 1])
+            r[:, np.arange(n), np.arange(n)] = np.inf
+            who[t] = np.argmin(r, axis=2)  # the first, i.e. the lowest index, among equally near ones
+            dist[t] = np.take_along_axis(r, who[t][..., None], axis=2)[..., 0]
+            if progress is not None:
+                progress(min(k + step, len(rows)), len(rows))
+        return dist, who
     every = max(1, T // 100)
     for t in range(T):
         if finite[t]:

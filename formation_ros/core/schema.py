@@ -383,6 +383,10 @@ SIMULATOR_NODE_KEYS: dict[str, Key] = {
     "allow_missing_agents": Key("bool", False, None, "",
                                 "start after step_timeout even when some agents are not matched "
                                 "(otherwise that is an error and the simulator exits)", "true or false"),
+    "resume_wait": Key("float", 3.0, lambda x: nonnegative(x) or (None if x <= 60 else "must be at most 60 s"), "s",
+                       "a simulator started while agents run (a restart) waits this long, once each agent's "
+                       "pose is matched, for its latched last pose and starts that robot there; 0: never "
+                       "(formation-ros run and the launch file start fresh agents)", ">= 0, <= 60"),
     "wait_for_recorder": Key("bool", False, None, "",
                              "hold the start until a recorder announces on /recorder/ready that it "
                              "has matched every topic", "true or false"),

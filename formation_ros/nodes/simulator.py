@@ -75,10 +75,6 @@ __all__ = ["SimulatorNode", "LockstepDriver", "RealtimeDriver", "main", "SIM_KEY
 SIM_KEYS = SIMULATOR_NODE_PARAMS
 #: Real time: odometry periods a late timer may make up for, one message per tick.
 CATCH_UP = 5
-#: Seconds the start waits, once an agent's ``pose`` is matched, for its latched last pose
-#: (measured: it followed the match within 80 ms in real time, 220 ms in lock-step here).
-RESUME_WAIT = 0.5
-
 
 class SimulatorNode(Node):
     """The simulator.  Usual :class:`rclpy.node.Node` keywords (``context``,
@@ -124,9 +120,10 @@ class SimulatorNode(Node):
         self._bound = world_bound([*(v[f"initial_poses.{r}"] for r in self.names), v["target"],
                                    *zip(v["obstacles.x"], v["obstacles.y"], v["obstacles.radius"])],
                                   v["v_max"] * v["duration"])
+        self.resume_wait = v["resume_wait"]
         self._pose_subs = [self.create_subscription(PoseStamped, pose_topic(r),
                                                     lambda m, i=i: self._on_last_pose(i, m), LATCHED_QOS)
-                           for i, r in enumerate(self.names)]
+                           for i, r in enumerate(self.names)] if self.resume_wait > 0 else []
         if self.hold:
             from std_msgs.msg import String
 
@@ -220,7 +217,7 @@ class SimulatorNode(Node):
 
     def _poses_pending(self, now: float) -> bool:
         """Whether a robot's latched last pose may still come: its agent's ``pose`` is not
-        matched yet, or was matched less than :data:`RESUME_WAIT` s ago without a sample."""
+        matched yet, or was matched less than ``resume_wait`` s ago without a sample."""
         pending = False
         for i, sub in enumerate(self._pose_subs):
             if i in self._last_poses:
@@ -230,7 +227,7 @@ class SimulatorNode(Node):
             elif self._pose_matched_at[i] is None:
                 self._pose_matched_at[i] = now
                 pending = True
-            elif now - self._pose_matched_at[i] < RESUME_WAIT:
+            elif now - self._pose_matched_at[i] < self.resume_wait:
                 pending = True
         return pending
 
@@ -248,6 +245,9 @@ class SimulatorNode(Node):
             self.get_logger().warning(
                 f"resumed {', '.join(self.resumed)} from their agents' last poses (a restarted simulator)"
                 + (f"; {', '.join(fresh)} at initial_poses (no last pose)" if fresh else ""))
+        elif self.resume_wait > 0:
+            self.get_logger().info(f"no agent had a last pose within resume_wait {self.resume_wait:g} s: "
+                                   "every robot starts at initial_poses")
 
     # -- start gating ------------------------------------------------------------------
     def _on_recorder_ready(self, msg) -> None:

@@ -415,6 +415,54 @@ def test_processes_run_with_bag_then_report_gives_the_same_json(paper_path, tmp_
     assert a["lyapunov_nonincreasing"] == b["lyapunov_nonincreasing"] is True
 
 
+@pytest.mark.processes
+def test_a_lockstep_recorder_that_falls_behind_loses_nothing(paper_path, tmp_path, ros, domain_id, shm_clean):
+    """run --processes --bag in lock-step, the recorder process stopped (SIGSTOP) for 1.5 s
+    at 2 s of simulated time: the simulator waits for its /recorder/progress instead of
+    running on (the publishers' keep-last queues would drop what the recorder has not
+    taken: 1.5 s is hundreds of lock-step steps), so /clock stands still within a few
+    steps while it is stopped, and the bag holds every odometry message and command of
+    every robot and reports clean."""
+    from helpers import process_with, spin_for, wait_for
+    from rosgraph_msgs.msg import Clock
+
+    from formation_ros.nodes.interfaces import CLOCK_QOS
+
+    clocks = []
+    ros.probe().create_subscription(Clock, "/clock", lambda m: clocks.append(m.clock.sec + m.clock.nanosec * 1e-9),
+                                    CLOCK_QOS)
+    bag = tmp_path / "slow.mcap"
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+    proc = subprocess.Popen([sys.executable, "-m", "formation_ros.cli", "run", str(paper_path), "--processes",
+                             "--mode", "lockstep", "--bag", str(bag), "--json", "-q"],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        pid = poll(lambda: process_with(proc.pid, "recorder"), timeout=60, what="the recorder process")
+        wait_for(ros.executor, lambda: clocks and clocks[-1] >= 2.0, timeout=120, what="2 s of simulated time")
+        os.kill(pid, signal.SIGSTOP)
+        spin_for(ros.executor, 0.3)  # what was on its way arrives
+        held_at = clocks[-1]
+        spin_for(ros.executor, 1.5)  # the stall under test
+        held_until = clocks[-1]
+        os.kill(pid, signal.SIGCONT)
+        out, err = proc.communicate(timeout=180)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert held_at < 24.0 and held_until - held_at <= 0.1, (held_at, held_until)  # 50 steps/s: at most 5
+    assert "lack messages" not in err
+    counts = {}
+    for m in read_bag(bag).messages:
+        if m.topic.endswith("/odom") or m.topic.endswith("/cmd_vel"):
+            counts[m.topic] = counts.get(m.topic, 0) + 1
+    steps = 25 * 50
+    assert all(counts[f"/robot_{i}/odom"] >= steps + 1 for i in range(6)), counts
+    assert all(counts[f"/robot_{i}/cmd_vel"] >= steps for i in range(6)), counts
+    rec = cli("report", str(bag), "--json")
+    assert rec.returncode == 0, json.loads(rec.stdout)["recording"]["degraded"] if rec.stdout else rec.stderr
+
+
 @pytest.mark.parametrize("command", ["formation-ros replay", "ros2 run formation_ros replay"])
 @pytest.mark.processes
 @pytest.mark.realtime

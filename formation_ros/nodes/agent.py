@@ -213,11 +213,14 @@ class AgentNode(Node):
         self._stopped_on_exit = False
 
         qos = {**topics, "mode": self.mode}  # auto QoS follows the mode the agent starts in
-        # commands are latest-value: the publisher keeps the last one only, so a link that
-        # loses or stalls never has a backlog of old commands resent (a stale command is
-        # worse than none); the subscriber's depth is qos.cmd_vel.depth
+        # real time: commands are latest-value: the publisher keeps the last one only, so a
+        # link that loses or stalls never has a backlog of old commands resent (a stale
+        # command is worse than none); the subscriber's depth is qos.cmd_vel.depth.  In
+        # lock-step every command is one step's answer, sent once: the publisher keeps
+        # qos.cmd_vel.depth of them, so a recorder a few steps behind still gets each one
         cmd_qos = topic_qos(qos, "cmd_vel", "pub")
-        cmd_qos.depth = 1
+        if self.mode != "lockstep":
+            cmd_qos.depth = 1
         self.cmd = CmdVel(self, "cmd_vel", topics["cmd_vel_type"], cmd_qos)
         self.cmd_pub = self.cmd.pub
         self.pose_pub = self.create_publisher(PoseStamped, "pose", topic_qos(qos, "pose", "pub"))

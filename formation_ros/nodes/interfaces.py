@@ -42,7 +42,7 @@ __all__ = [
     "topic_qos", "cmd_vel_class", "cmd_vel_type_name", "CmdVel", "clock_ns",
     "CLOCK_QOS", "LATCHED_QOS", "MARKER_QOS", "DIAGNOSTICS_QOS", "QOS", "TARGET_QOS",
     "odom_topic", "cmd_topic", "pose_topic", "trail_topic", "target_distance_topic", "clearance_topic",
-    "CLOCK_TOPIC", "READY_TOPIC", "SCENE_TOPIC", "MARKERS_TOPIC", "DIAGNOSTICS_TOPIC", "ROSOUT_TOPIC",
+    "CLOCK_TOPIC", "PROGRESS_TOPIC", "READY_TOPIC", "SCENE_TOPIC", "MARKERS_TOPIC", "DIAGNOSTICS_TOPIC", "ROSOUT_TOPIC",
     "PARAMETER_EVENTS_TOPIC", "LATCHED_TOPICS",
     "stamp_ns", "ns_stamp", "seconds_stamp", "odom_pose", "formation_topics",
     "message_class", "view_topics", "quiet_events",
@@ -119,6 +119,9 @@ DIAGNOSTICS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 CLOCK_TOPIC = "/clock"
 READY_TOPIC = "/recorder/ready"
+#: rosgraph_msgs/Clock: in lock-step, the latest /clock the recorder has received (it sends
+#: that message back), so that the simulator does not outrun it.
+PROGRESS_TOPIC = "/recorder/progress"
 #: visualization_msgs/MarkerArray, latched: target circle, obstacles, lines C-O (every agent).
 SCENE_TOPIC = "/formation/scene"
 #: visualization_msgs/MarkerArray: per robot (namespace = its name) control point, heading, side.

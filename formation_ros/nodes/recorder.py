@@ -34,6 +34,7 @@ from pathlib import Path
 
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
 
 from .. import __version__
 from ..core.schema import LAW_KEYS, RECORDER_KEYS, RUN_KEYS, TOPIC_KEYS, VIEW_KEYS, ScenarioError
@@ -41,7 +42,7 @@ from ..recording.bag import (
     METADATA_NAME, SCENARIO_ATTACHMENT, BagError, BagWriter, leading_stamp, qos_yaml, type_hash,
 )
 from .interfaces import (
-    CLOCK_QOS, CLOCK_TOPIC, LATCHED_QOS, LATCHED_TOPICS, PARAMETER_EVENTS_TOPIC, READY_TOPIC, ROSOUT_TOPIC,
+    CLOCK_QOS, CLOCK_TOPIC, LATCHED_QOS, LATCHED_TOPICS, PARAMETER_EVENTS_TOPIC, PROGRESS_TOPIC, READY_TOPIC, ROSOUT_TOPIC,
     formation_topics, message_class,
 )
 from .params import load_parameters
@@ -113,6 +114,9 @@ class RecorderNode(Node):
         self.writer.flush()  # the header, scenario and metadata are on disk from the start
         self.subscriptions_by_topic: dict[str, object] = {}
         self.sim_ns = 0  # lock-step: the latest /clock (ns), the time line of the recording
+        # lock-step: each new /clock is sent back on /recorder/progress, so the simulator
+        # never runs further ahead of the recorder than its publishers' queues hold
+        self._progress_pub = self.create_publisher(Clock, PROGRESS_TOPIC, CLOCK_QOS) if self.lockstep else None
         if not (self.pattern or self.explicit):
             topics = formation_topics(v["robots"], v["cmd_vel_type"], visualize=v["visualize"],
                                       diagnostics=v["diagnostics"], rosout=v["rosout"],
@@ -126,8 +130,6 @@ class RecorderNode(Node):
             self.create_timer(0.25, self._discover)
         if self.lockstep and CLOCK_TOPIC not in self.subscriptions_by_topic and not (
                 self.pattern and self.pattern.search(CLOCK_TOPIC)) and CLOCK_TOPIC not in self.explicit:
-            from rosgraph_msgs.msg import Clock
-
             # the time line even when /clock itself is not recorded
             self.create_subscription(Clock, CLOCK_TOPIC, self._on_clock_bytes, CLOCK_QOS, raw=True)
         self.create_timer(v["flush_period"], self.writer.flush)
@@ -198,10 +200,13 @@ class RecorderNode(Node):
 
     # -- messages -----------------------------------------------------------------------
     def _on_clock_bytes(self, data: bytes) -> None:
-        """A /clock message (raw): the recorder's simulated time moves on (never back)."""
+        """A /clock message (raw): the recorder's simulated time moves on (never back), and
+        says so on /recorder/progress (the same bytes)."""
         ns = leading_stamp(data, self.sim_ns)
         if ns > self.sim_ns:
             self.sim_ns = ns
+            if self._progress_pub is not None:
+                self._progress_pub.publish(data)
 
     def _on_message(self, topic: str, type_name: str, data: bytes, info: dict) -> None:
         """One raw message and its MessageInfo (``source_timestamp``, ``received_timestamp``)."""

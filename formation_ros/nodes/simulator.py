@@ -64,7 +64,7 @@ from ..core.unicycle import planar_pose, yaw_to_quaternion
 from .cdr import odometry_bytes, twist_command_cdr
 from .graph import PublisherWatch
 from .interfaces import (
-    CLOCK_QOS, CLOCK_TOPIC, LATCHED_QOS, READY_TOPIC, TARGET_QOS, cmd_topic, cmd_vel_class, odom_topic,
+    CLOCK_QOS, CLOCK_TOPIC, LATCHED_QOS, PROGRESS_TOPIC, READY_TOPIC, TARGET_QOS, cmd_topic, cmd_vel_class, odom_topic,
     pose_topic, seconds_stamp, stamp_ns, topic_qos,
 )
 from .params import load_parameters
@@ -404,6 +404,16 @@ class LockstepDriver:
         self.step = 0
         self.book = StepBook(node.n, v["step_timeout"])
         self.clock_pub = node.create_publisher(Clock, CLOCK_TOPIC, CLOCK_QOS)
+        # with a recorder, a step is published only once the recorder has reached the step
+        # `window` before it (its /recorder/progress): the publishers' queues (keep-last
+        # qos.<topic>.depth) then hold every message it has not yet taken, so the recording
+        # loses none however slow the recorder's process is; given up, and said, when the
+        # recorder is gone or silent as long as an agent is waited for
+        self.recorder_window = max(0, min(v["qos.odom.depth"], v["qos.cmd_vel.depth"]) // 2 - 1)
+        self.recorder_step = -1  # the latest step whose /clock the recorder has received
+        self._held = None  # monotonic time since the next step waits for the recorder
+        self.progress_sub = (node.create_subscription(Clock, PROGRESS_TOPIC, self._on_progress, CLOCK_QOS)
+                             if node.recorder_expected else None)
         self.timer = node.create_timer(0.02, self._watchdog)
 
     def _stamp(self):
@@ -427,6 +437,9 @@ class LockstepDriver:
         if not node.started:
             if node.try_start(now):
                 self._publish_step()
+            return
+        if self._held is not None:
+            self._wait_for_recorder(now)
             return
         late = self.book.overdue(now, self.alive)
         if late:
@@ -474,8 +487,35 @@ class LockstepDriver:
             fleet.stop()
             self._publish_step()
             self.node.finish()
+        elif self.progress_sub is not None and self.recorder_step < self.step - 1 - self.recorder_window:
+            self._held = time.monotonic()  # published by _on_progress (or _wait_for_recorder)
         else:
             self._publish_step()
+
+    # -- a recorder that keeps step ----------------------------------------------------
+    def _on_progress(self, msg) -> None:
+        self.recorder_step = max(self.recorder_step, round(stamp_ns(msg.clock) * self.control_rate / 1e9))
+        if self._held is not None and self.recorder_step >= self.step - 1 - self.recorder_window:
+            self._held = None
+            self._publish_step()
+
+    def _wait_for_recorder(self, now: float) -> None:
+        """The next step waits for the recorder: go on without it once it has no
+        /recorder/progress publisher (it died, or never had one: another recorder), or
+        after as long as an alive agent is waited for; said in one line, and not waited
+        for again."""
+        gone = self.progress_sub.get_publisher_count() == 0
+        if not gone and now - self._held < self.book.alive_wait * self.book.step_timeout:
+            return
+        if gone and self.recorder_step < 0:  # a recorder that does not say its progress (ros2 bag)
+            self.node.get_logger().info("the recorder does not publish /recorder/progress: not waited for")
+        else:
+            self.node.get_logger().warning(
+                f"step {self.step}: the recorder {'is gone' if gone else f'is {now - self._held:.0f} s behind'}: "
+                "the run goes on without waiting for it (its recording may lack messages from here)")
+        self.node.destroy_subscription(self.progress_sub)
+        self.progress_sub = self._held = None
+        self._publish_step()
 
 
 class RealtimeDriver:

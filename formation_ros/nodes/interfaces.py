@@ -119,8 +119,8 @@ DIAGNOSTICS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 CLOCK_TOPIC = "/clock"
 READY_TOPIC = "/recorder/ready"
-#: rosgraph_msgs/Clock: in lock-step, the latest /clock the recorder has received (it sends
-#: that message back), so that the simulator does not outrun it.
+#: rosgraph_msgs/Clock: in lock-step, the latest /clock the recorder has received, so that
+#: the simulator does not outrun it.
 PROGRESS_TOPIC = "/recorder/progress"
 #: visualization_msgs/MarkerArray, latched: target circle, obstacles, lines C-O (every agent).
 SCENE_TOPIC = "/formation/scene"

@@ -117,6 +117,7 @@ class RecorderNode(Node):
         # lock-step: each new /clock is sent back on /recorder/progress, so the simulator
         # never runs further ahead of the recorder than its publishers' queues hold
         self._progress_pub = self.create_publisher(Clock, PROGRESS_TOPIC, CLOCK_QOS) if self.lockstep else None
+        self._progress = Clock()
         if not (self.pattern or self.explicit):
             topics = formation_topics(v["robots"], v["cmd_vel_type"], visualize=v["visualize"],
                                       diagnostics=v["diagnostics"], rosout=v["rosout"],
@@ -201,12 +202,13 @@ class RecorderNode(Node):
     # -- messages -----------------------------------------------------------------------
     def _on_clock_bytes(self, data: bytes) -> None:
         """A /clock message (raw): the recorder's simulated time moves on (never back), and
-        says so on /recorder/progress (the same bytes)."""
+        says so on /recorder/progress (a Clock made anew: the bytes that came may be anything)."""
         ns = leading_stamp(data, self.sim_ns)
         if ns > self.sim_ns:
             self.sim_ns = ns
-            if self._progress_pub is not None:
-                self._progress_pub.publish(data)
+            if self._progress_pub is not None and ns < 2 ** 31 * 10 ** 9:  # a stamp Time holds
+                self._progress.clock.sec, self._progress.clock.nanosec = divmod(ns, 10 ** 9)
+                self._progress_pub.publish(self._progress)
 
     def _on_message(self, topic: str, type_name: str, data: bytes, info: dict) -> None:
         """One raw message and its MessageInfo (``source_timestamp``, ``received_timestamp``)."""

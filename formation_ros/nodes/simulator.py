@@ -27,9 +27,12 @@ node publishes its pose (geometry_msgs/PoseStamped) and velocity
 like it, at ``C(k / control_rate)``), in real time with each odometry.
 
 Both start once every agent is matched (:class:`~formation_ros.core.lockstep.StartGate`),
-from the robots' last poses when the agents have them (their latched ``pose``: a
-restarted simulator resumes where the robots are, said in one line), else from
-``initial_poses``.
+from the robots' last poses when the agents have them within ``resume_wait`` (their
+latched ``pose``: a restarted simulator resumes where the robots are, said in one line;
+``formation-ros run`` sets 0, its agents start with it), else from ``initial_poses``.
+In lock-step with a recorder (``wait_for_recorder``) a step is published only once the
+recorder's ``/recorder/progress`` is within a few steps of it, so that a slow recorder
+loses nothing.
 A command with a NaN or infinite field is dropped and counted (a warning once per robot,
 the counts at shutdown); a finite command beyond the robot's own limits (``v_max``,
 ``w_max`` of its section, by default the law's) is clamped to them and counted, as a
